@@ -37,8 +37,11 @@ QGroundControl, readable by mavlogdump.py), summary.json (counters, timings, exi
 normal end, on SIGINT/SIGTERM (exit 0) and on the give-up exit (3).
 
 Streams go to the controller and the GCS address at their configured rates in simulated time; the 500 Hz
-telemetry frames go to the controller only; replies (COMMAND_ACK, AUTOPILOT_VERSION, PARAM_VALUE,
-MISSION_COUNT) go to whoever asked.
+telemetry frames go to the controller only. What is due at a frame travels in one datagram per destination: the
+controller's holds the frame's two messages followed by the streams due then, the GCS's the streams only (MAVLink
+over UDP allows several messages per datagram; ArduPilot's UDP links send several whole packets per datagram
+too), so a frame wakes the controller once. Replies (COMMAND_ACK, AUTOPILOT_VERSION, PARAM_VALUE, MISSION_COUNT)
+go to whoever asked.
 """
 from __future__ import annotations
 
@@ -225,9 +228,7 @@ class PlantProcess:
         while self._stop_signal is None and (n is None or k < n):
             fields = fields_from_sensors(plant.sensors())        # sense (once per frame)
             frame = codec.encode_frame(fields)                   # encode
-            self._send_frame(frame)                              # send
-            if fields.time_usec >= self._next_stream_us:
-                self._send_streams(fields)
+            self._send_frame(frame, fields)                      # send (with the streams due)
             controls = self._await_answer(fields.time_usec, frame)   # receive, decode
             if controls is None:
                 break
@@ -262,8 +263,7 @@ class PlantProcess:
         # its peer), so process start-up does not count as lost setpoints
         first = fields_from_sensors(plant.sensors())
         first_frame = codec.encode_frame(first)
-        self._send_frame(first_frame)
-        self._send_streams(first)
+        self._send_frame(first_frame, first)
         controls = self._await_answer(first.time_usec, first_frame)
         if controls is None:
             self.frames = 0
@@ -298,9 +298,7 @@ class PlantProcess:
                 i = k % _RING
                 self._ring_t[i], self._ring_ok[i] = fields.time_usec, False
                 self._ring_sent[i] = mono()
-                self._send_frame(frame)                          # send
-                if fields.time_usec >= self._next_stream_us:
-                    self._send_streams(fields)
+                self._send_frame(frame, fields)                  # send (with the streams due)
             t = perf()
             self._realtime_inputs(timeout_us)                    # step
             self.gt.write(groundtruth_row(plant))
@@ -321,9 +319,7 @@ class PlantProcess:
 
     def _final_frame(self):
         fields = fields_from_sensors(self.plant.sensors())
-        self._send_frame(self.codec.encode_frame(fields))
-        if fields.time_usec >= self._next_stream_us:
-            self._send_streams(fields)
+        self._send_frame(self.codec.encode_frame(fields), fields)
 
     # -- lockstep: wait for the answer to one frame ----------------------------------------------------------------
 
@@ -542,12 +538,27 @@ class PlantProcess:
 
     # -- datagrams out ---------------------------------------------------------------------------------------------
 
-    def _send_frame(self, frame):
-        """Both messages of a frame in ONE datagram (MAVLink allows several per datagram): one syscall and one
-        wake-up of the controller per frame instead of two."""
+    def _send_frame(self, frame, fields=None):
+        """A frame's two messages in ONE datagram to the controller (MAVLink allows several per datagram), and
+        with `fields`, the stream messages due at its time appended to it: one syscall and one wake-up of the
+        controller per frame. The GCS gets the same stream messages, also in one datagram. A re-send (no
+        `fields`) repeats the frame only."""
         t_us = _wall_us()
-        self.transport.send(frame[0] + frame[1], self.ctrl_addr)
-        self.tlog.write_pair(frame[0], frame[1], t_us)
+        data = frame[0] + frame[1]
+        streams = self._due_streams(fields) if fields is not None and fields.time_usec >= self._next_stream_us \
+            else ()
+        tlog = self.tlog
+        if streams:
+            joined = b"".join(streams)
+            self.transport.send(data + joined, self.ctrl_addr)
+            if self.gcs_addr is not None and self.gcs_addr != self.ctrl_addr:
+                self.transport.send(joined, self.gcs_addr)
+            tlog.write_pair(frame[0], frame[1], t_us)
+            for m in streams:
+                tlog.write(m, t_us)
+        else:
+            self.transport.send(data, self.ctrl_addr)
+            tlog.write_pair(frame[0], frame[1], t_us)
 
     def _send_all(self, data: bytes, dests):
         for addr in dests:
@@ -577,19 +588,21 @@ class PlantProcess:
                 table.append([max(1, int(round(1e6 / rate))), 0, enc])
         return table
 
-    def _send_streams(self, fields):
-        """Every stream due at this simulated time, to the controller and the GCS."""
+    def _due_streams(self, fields) -> list:
+        """The encoded stream messages due at this simulated time (each stream's next due time advanced)."""
         self._last_fields = fields
         t = fields.time_usec
         nxt = None
+        out = []
         for s in self._streams:
             if t >= s[1]:
-                self._send_all(s[2](fields), self.stream_dests)
+                out.append(s[2](fields))
                 s[1] += s[0]
                 if s[1] <= t:                     # far behind (should not happen): no burst
                     s[1] = t + s[0]
             nxt = s[1] if nxt is None or s[1] < nxt else nxt
         self._next_stream_us = nxt if nxt is not None else 2**63
+        return out
 
     # -- end -------------------------------------------------------------------------------------------------------
 

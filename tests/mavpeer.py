@@ -76,6 +76,7 @@ class MavPeer:
         self._parser = mavlink.MAVLink(None, 255, 0)
         self.plant_addr = None               # learned from the first datagram, or set by the caller
         self.messages = []                   # every message received, in order
+        self.datagrams = []                  # per datagram received: its message types, in order
         self.stats = Stats()
         self._imu = None
         self._seen = {}                      # time_usec -> times seen
@@ -96,6 +97,7 @@ class MavPeer:
         p = self._parser
         p.buf, p.buf_index, p.expected_length, p.have_prefix_error = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2, False
         msgs = p.parse_buffer(data) or []
+        self.datagrams.append([m.get_type() for m in msgs])
         for m in msgs:
             self.messages.append(m)
             self.stats.by_type[m.get_type()] = self.stats.by_type.get(m.get_type(), 0) + 1

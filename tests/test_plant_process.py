@@ -168,6 +168,25 @@ def test_gcs_gets_the_streams_but_not_the_frames(hover_run, gcs):
     assert "ODOMETRY" not in types and "HIGHRES_IMU" not in types      # 500 Hz frames: controller only
 
 
+STREAMS = {"ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "SYS_STATUS"}
+
+
+def test_a_frame_and_the_streams_due_with_it_travel_in_one_datagram(hover_run, gcs):
+    assert hover_run[0] == 0
+    while gcs.recv(0.2):
+        pass
+    ctrl = hover_run[4].datagrams
+    frames = [d for d in ctrl if "ODOMETRY" in d]
+    assert frames and all(d[:2] == ["HIGHRES_IMU", "ODOMETRY"] for d in frames)
+    assert not [d for d in ctrl if "ODOMETRY" not in d and STREAMS & set(d)]     # no stream datagram on its own
+    with_streams = [d[2:] for d in frames if len(d) > 2]
+    assert sum(d.count("ATTITUDE") for d in with_streams) == 26                  # 50 Hz over 0.5 s + final frame
+    assert all(set(d) <= STREAMS | {"HEARTBEAT"} for d in with_streams)
+    # the GCS gets each frame's streams as one datagram too, the same messages in the same order
+    gcs_streams = [d for d in gcs.datagrams if STREAMS & set(d)]
+    assert gcs_streams == with_streams
+
+
 def test_absent_gcs_costs_nothing(tmp_path):
     peer = MavPeer()
     closed = f"127.0.0.1:{free_udp_port()}"                              # nobody listens there
