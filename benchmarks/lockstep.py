@@ -2,12 +2,14 @@
 
 Prints, in one run:
   1. the ping-pong rate between two processes (one ODOMETRY + HIGHRES_IMU datagram pair out, one
-     SET_ACTUATOR_CONTROL_TARGET back, pymavlink pack/parse on both sides): the ceiling for any lockstep loop;
+     SET_ACTUATOR_CONTROL_TARGET back, pymavlink pack/parse on both sides), measured three ways: both on one CPU
+     sleeping in recv, on the scheduler's choice of CPUs sleeping, and on two CPUs polling the socket (what
+     `sitl-mission fly` does in lockstep with two CPUs); the fastest is the ceiling for any lockstep loop;
   2. the lockstep steps per second of the 31 s square (500 Hz frames, 1 kHz physics) flown by sitl-plant and
      offboard-ctrl (`sitl-mission fly`), from the plant's summary (its loop only, start-up excluded);
   3. their ratio and the real-time factor (targets: >= 8x real time, >= 0.5 of the ceiling);
   4. a real-time run: telemetry-to-setpoint latency median and p99 (target p99 <= 1 ms) and missed frames.
-Run: python benchmarks/lockstep.py [--controller SF-iDOBC] [--realtime-mission square]
+Run: python benchmarks/lockstep.py [--controller SF-iDOBC] [--realtime-mission square] [--lockstep-wait auto]
 """
 from __future__ import annotations
 
@@ -25,16 +27,32 @@ from pymavlink.dialects.v20 import common as mavlink
 from mission.launcher import fly_two_process
 
 
-def _echo(port_queue, n, cpu):
+def _receiver(sock, poll: bool):
+    """recvfrom that sleeps in the kernel, or (poll) a non-blocking socket polled until a datagram is there."""
+    if not poll:
+        return sock.recvfrom
+
+    def recvfrom(size):
+        while True:
+            try:
+                return sock.recvfrom(size)
+            except BlockingIOError:
+                pass
+    sock.setblocking(False)
+    return recvfrom
+
+
+def _echo(port_queue, n, cpu, poll):
     if cpu is not None:
         os.sched_setaffinity(0, {cpu})
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     port_queue.put(sock.getsockname()[1])
+    recvfrom = _receiver(sock, poll)
     mav = mavlink.MAVLink(None, srcSystem=2, srcComponent=191)
     got = 0
     while got < n:
-        data, addr = sock.recvfrom(4096)
+        data, addr = recvfrom(4096)
         for msg in mav.parse_buffer(data) or []:
             if msg.get_msgId() == mavlink.MAVLINK_MSG_ID_ODOMETRY:
                 reply = mavlink.MAVLink_set_actuator_control_target_message(
@@ -43,16 +61,18 @@ def _echo(port_queue, n, cpu):
                 got += 1
 
 
-def ping_pong(n: int = 20000, cpu: int | None = None) -> float:
-    """Round trips per second between two processes with pymavlink on both ends (both on `cpu` if given)."""
+def ping_pong(n: int = 20000, cpu: int | None = None, peer_cpu: int | None = None, poll: bool = False) -> float:
+    """Round trips per second between two processes with pymavlink on both ends: this one on `cpu`, the echo on
+    `peer_cpu` (None: the scheduler's choice); `poll`: both poll their socket instead of sleeping in recv."""
     q = mp.Queue()
-    peer = mp.Process(target=_echo, args=(q, n, cpu), daemon=True)
+    peer = mp.Process(target=_echo, args=(q, n, peer_cpu, poll), daemon=True)
     peer.start()
     port = q.get()
     old = os.sched_getaffinity(0)
     if cpu is not None:
         os.sched_setaffinity(0, {cpu})
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    recvfrom = _receiver(sock, poll)
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
     nan = float("nan")
     t0 = time.perf_counter()
@@ -63,7 +83,7 @@ def ping_pong(n: int = 20000, cpu: int | None = None) -> float:
         sock.sendto(imu.pack(mav), ("127.0.0.1", port))
         sock.sendto(odo.pack(mav), ("127.0.0.1", port))
         while True:
-            data = sock.recv(4096)
+            data, _ = recvfrom(4096)
             if any(m.get_msgId() == mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET
                    for m in mav.parse_buffer(data) or []):
                 break
@@ -78,18 +98,26 @@ def main():
     ap.add_argument("--controller", default="SF-iDOBC")
     ap.add_argument("--wind", default="light")
     ap.add_argument("--realtime-mission", default="square")
+    ap.add_argument("--lockstep-wait", choices=("auto", "spin", "block"), default="auto",
+                    help="as sitl-mission fly --lockstep-wait (auto: spin with two CPUs)")
     args = ap.parse_args()
 
+    cpus = sorted(os.sched_getaffinity(0))
     free = ping_pong()
-    same = ping_pong(cpu=min(os.sched_getaffinity(0)))
-    ceiling = max(free, same)
-    print(f"ping-pong ceiling (pymavlink, two processes, UDP loopback): {ceiling:8.0f} round trips/s "
-          f"(both on one CPU {same:.0f}, scheduler's choice {free:.0f}; the launcher pins a lockstep pair to one CPU)")
+    same = ping_pong(cpu=cpus[0], peer_cpu=cpus[0])
+    ways = {"both on one CPU": same, "scheduler's choice": free}
+    if len(cpus) >= 2:
+        ways["two CPUs polling"] = ping_pong(cpu=cpus[1], peer_cpu=cpus[0], poll=True)
+    ceiling = max(ways.values())
+    print(f"ping-pong ceiling (pymavlink, two processes, UDP loopback): {ceiling:8.0f} round trips/s (the fastest "
+          f"of: " + ", ".join(f"{k} {v:.0f}" for k, v in ways.items()) + ")")
     with tempfile.TemporaryDirectory() as tmp:
-        res = fly_two_process("square", args.controller, "lockstep", args.wind, None, 1, f"{tmp}/ls")
+        res = fly_two_process("square", args.controller, "lockstep", args.wind, None, 1, f"{tmp}/ls",
+                              lockstep_wait=args.lockstep_wait)
         s = json.loads((Path(res["logs"]["run"]) / "plant" / "summary.json").read_text())
         steps = s["frames"] / s["wall_time_s"]
-        print(f"lockstep square ({args.controller}, {s['frames']} frames, 500 Hz / 1 kHz): {steps:8.0f} steps/s, "
+        print(f"lockstep square ({args.controller}, {s['frames']} frames, 500 Hz / 1 kHz, "
+              f"{res['placement']['wait']}): {steps:8.0f} steps/s, "
               f"real-time factor {s['real_time_factor']:.1f}x, ratio to ceiling {steps / ceiling:.2f} "
               f"(launcher wall time incl. start-up and k-means training {res['wall_time_s']:.1f} s)")
         rt = fly_two_process(args.realtime_mission, args.controller, "realtime", args.wind, None, 1, f"{tmp}/rt")

@@ -141,11 +141,52 @@ def _start(name: str, args: list[str], run_dir: Path, cpu: int | None = None) ->
     return Child(name, proc, out_path)
 
 
+SPIN_WAIT_S = 0.002      # a lockstep hand-over takes ~0.05-0.1 ms; past 2 ms of polling, sleep instead
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where the two processes run and how each waits for the other."""
+    wait: str                    # "spin", "block" or "free" (realtime: the scheduler's choice, sleeping waits)
+    controller_cpu: int | None
+    plant_cpu: int | None
+    spin_wait_s: float
+
+
+def placement(clock: str, wait: str = "auto", cpus=None) -> Placement:
+    """Lockstep is a strict alternation: only one of the two processes computes at a time.
+
+    - "spin" (auto with >= 2 CPUs): the controller on the first allowed CPU, the plant on the second, each polling
+      its socket for up to SPIN_WAIT_S before it sleeps. No CPU goes idle between hand-overs: waking an idle CPU
+      is what costs (a bare UDP round trip between two CPUs: 85-90 us sleeping, 6-7 us polling, here on a VM),
+      and each process keeps its caches. Costs two busy CPUs for the flight.
+    - "block" (auto with one CPU): both on one CPU, sleeping in select(); each hand-over a context switch. Never
+      spin on a shared CPU: the poller would hold the CPU its peer needs.
+    realtime: no pinning, no polling (frames are paced by the wall clock)."""
+    if wait not in ("auto", "spin", "block"):
+        raise ValueError(f"wait must be auto, spin or block, got {wait!r}")
+    if clock != "lockstep":
+        return Placement("free", None, None, 0.0)
+    if cpus is None:
+        cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
+    cpus = sorted(cpus)
+    if not cpus:                                         # no affinity API (not Linux): leave it to the scheduler
+        return Placement("free", None, None, 0.0)
+    if wait == "spin" and len(cpus) < 2:
+        raise LaunchError("--lockstep-wait spin needs two CPUs; this process may use one "
+                          f"({cpus[0]}): a poller on a shared CPU holds the CPU its peer needs")
+    if wait == "block" or len(cpus) < 2:
+        return Placement("block", cpus[0], cpus[0], 0.0)
+    return Placement("spin", cpus[0], cpus[1], SPIN_WAIT_S)
+
+
 def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lockstep", wind: str | None = None,
                     coupling: str | None = None, seed: int = 1, run_dir: str | None = None,
                     plant_config: str | None = None, controller_config: str | None = None,
-                    timeout_s: float | None = None, progress=None) -> dict:
-    """Fly `mission` with the two processes; returns {'experiment', 'controller', 'iae', 'logs', 'wall_time_s'}."""
+                    timeout_s: float | None = None, progress=None, lockstep_wait: str = "auto") -> dict:
+    """Fly `mission` with the two processes; returns {'experiment', 'controller', 'iae', 'logs', 'wall_time_s',
+    'placement'}. `lockstep_wait`: see placement()."""
+    where = placement(clock, lockstep_wait)
     t0 = time.monotonic()
     mission_path, plan = resolve_mission(mission)
     plant_cfg = with_turbulence(load_plant_config(plant_config), wind, coupling)
@@ -171,26 +212,23 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
                   "--coupling", plant_cfg.coupling, "--clock", clock,
                   "--start-ned", f"{x!r},{-y!r},{-z!r}", "--start-yaw-deg", repr(-math.degrees(plan.start_yaw_rad)),
                   "--duration-s", repr(plan.duration_s), "--listen-port", str(plant_port),
-                  "--controller-address", f"127.0.0.1:{ctrl_port}", "--log-dir", str(run / "plant")]
+                  "--controller-address", f"127.0.0.1:{ctrl_port}", "--log-dir", str(run / "plant"),
+                  "--spin-wait-wall-s", repr(where.spin_wait_s)]
     if plant_config:
         plant_args += ["--config", plant_config]
     ctrl_cli = ["offboard_ctrl.cli", "--mission", str(mission_path), "--controller", controller,
                 "--listen-port", str(ctrl_port), "--vehicle-address", f"127.0.0.1:{plant_port}",
-                "--log-dir", str(run / "controller"), "--nominal-rate-hz", repr(plant_cfg.frame_rate_hz), *ctrl_args]
+                "--log-dir", str(run / "controller"), "--nominal-rate-hz", repr(plant_cfg.frame_rate_hz),
+                "--spin-wait-wall-s", repr(where.spin_wait_s), *ctrl_args]
     if controller_config:
         ctrl_cli += ["--config", controller_config]
     if timeout_s is None:
         timeout_s = 120.0 + (3.0 if clock == "realtime" else 1.0) * plan.duration_s
-    # lockstep is a strict alternation (only one of the two runs at a time): on one CPU each hand-over is a
-    # plain context switch, measured 15-25 % faster here than waking the peer on another CPU
-    cpu = None
-    if clock == "lockstep" and hasattr(os, "sched_getaffinity"):
-        cpu = min(os.sched_getaffinity(0))
     children = []
     try:
-        children.append(_start("controller", ctrl_cli, run, cpu))
+        children.append(_start("controller", ctrl_cli, run, where.controller_cpu))
         _wait_until_listening(children[0], ctrl_port)
-        children.append(_start("plant", plant_args, run, cpu))
+        children.append(_start("plant", plant_args, run, where.plant_cpu))
         if progress:
             progress(f"plant pid {children[1].proc.pid} (udp {plant_port}), controller pid "
                      f"{children[0].proc.pid} (udp {ctrl_port}); logs in {run}")
@@ -237,6 +275,8 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
             "logs": {"run": str(run), "groundtruth": str(gt_path), "telemetry": str(run / "plant" / "telemetry.tlog"),
                      "controller": str(run / "controller" / "controller.csv"),
                      "plant_output": str(run / "plant.out"), "controller_output": str(run / "controller.out")},
+            "placement": {"wait": where.wait, "controller_cpu": where.controller_cpu, "plant_cpu": where.plant_cpu,
+                          "spin_wait_s": where.spin_wait_s},
             "wall_time_s": time.monotonic() - t0}
 
 
@@ -252,7 +292,8 @@ def cmd_fly(args) -> int:
     try:
         wind = args.wind or (None if args.plant_config else "light")
         res = fly_two_process(args.mission, args.controller, args.clock, wind, args.coupling, args.seed,
-                              args.log_dir, args.plant_config, args.controller_config, args.timeout_s, progress)
+                              args.log_dir, args.plant_config, args.controller_config, args.timeout_s, progress,
+                              args.lockstep_wait)
     except LaunchError as exc:
         print(f"sitl-mission fly: {exc}", file=sys.stderr)
         return 1
@@ -291,4 +332,7 @@ def register(sub):
     f.add_argument("--plant-config", default=None)
     f.add_argument("--controller-config", default=None)
     f.add_argument("--timeout-s", type=float, default=None, help="wall-time limit for the whole flight")
+    f.add_argument("--lockstep-wait", choices=("auto", "spin", "block"), default="auto",
+                   help="lockstep: spin = plant and controller on two CPUs, polling for each other (auto with >= 2 "
+                        "CPUs; two busy CPUs for the flight); block = both on one CPU, sleeping")
     f.set_defaults(func=cmd_fly)

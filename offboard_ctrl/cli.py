@@ -50,6 +50,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="exit 3 after this many wall seconds without telemetry (10)")
     p.add_argument("--nominal-rate-hz", type=float, default=500.0,
                    help="the vehicle's frame rate, for the controller's first step (500)")
+    p.add_argument("--spin-wait-wall-s", type=float, default=0.0, metavar="S",
+                   help="poll for the next frame S wall seconds before sleeping (0: sleep at once; for a lockstep "
+                        "vehicle on another CPU only)")
     return p
 
 
@@ -111,13 +114,15 @@ def setup(args):
     plan = load_mission(args.mission)
     if args.peer_timeout_s <= 0 or args.nominal_rate_hz <= 0:
         raise UsageError("--peer-timeout-s and --nominal-rate-hz must be positive")
+    if not 0.0 <= args.spin_wait_wall_s <= 0.05:        # also false for NaN
+        raise UsageError("--spin-wait-wall-s must be between 0 and 0.05 s")
     address = parse_address(args.vehicle_address) if args.vehicle_address else None
     try:
         controller = FeedbackLinearizingController(cfg, vehicle, kind, centres, args.nominal_rate_hz)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     try:
-        transport = UdpTransport(args.listen_port, args.host)
+        transport = UdpTransport(args.listen_port, args.host, spin_wait_s=args.spin_wait_wall_s)
     except OSError as exc:
         raise UsageError(f"cannot listen on udp {args.host}:{args.listen_port}: {exc.strerror or exc}"
                          + (" (port in use)" if exc.errno == errno.EADDRINUSE else "")) from None

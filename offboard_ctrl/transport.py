@@ -5,8 +5,10 @@ A transport moves opaque datagrams; it knows nothing of MAVLink. `recv(timeout_s
 at the next calls, without waiting). Addresses are opaque to callers: whatever `recv`
 returns as the source address can be passed back to `send` to reply.
 
-- `UdpTransport(listen_port, host)`: a UDP socket bound to host:listen_port (port 0: an ephemeral port,
-  see `.address`). No SO_REUSEADDR, so a port that is in use fails loudly (OSError EADDRINUSE).
+- `UdpTransport(listen_port, host, spin_wait_s=0)`: a UDP socket bound to host:listen_port (port 0: an
+  ephemeral port, see `.address`). No SO_REUSEADDR, so a port that is in use fails loudly (OSError EADDRINUSE).
+  With spin_wait_s > 0, `recv` polls the socket that long before it sleeps in select(): for a lockstep peer on
+  another CPU (a sleeping CPU takes ~0.1 ms to wake on a VM); never worth it on a shared CPU.
 - `MemoryTransport.pair()`: two connected in-memory endpoints for tests (thread-safe).
 
 One contract test (tests/test_ctrl_process.py) runs against both.
@@ -15,9 +17,11 @@ from __future__ import annotations
 
 import collections
 import errno
+import math
 import select
 import socket
 import threading
+import time
 from typing import Protocol
 
 
@@ -39,7 +43,11 @@ class UdpTransport:
 
     RCVBUF_BYTES = 1 << 20
 
-    def __init__(self, listen_port: int, host: str = "127.0.0.1", remote: tuple | None = None):
+    def __init__(self, listen_port: int, host: str = "127.0.0.1", remote: tuple | None = None,
+                 spin_wait_s: float = 0.0):
+        if not (spin_wait_s >= 0.0 and math.isfinite(spin_wait_s)):
+            raise ValueError(f"spin_wait_s must be a finite number >= 0, got {spin_wait_s!r}")
+        self.spin_wait_s = spin_wait_s
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             try:
@@ -80,11 +88,30 @@ class UdpTransport:
             except BlockingIOError:
                 if timeout_s <= 0.0:
                     return []
+                if self.spin_wait_s > 0.0:
+                    got = self._spin(min(self.spin_wait_s, timeout_s))
+                    if got is not None:
+                        return [got]
+                    timeout_s -= self.spin_wait_s
+                    if timeout_s <= 0.0:
+                        return []
                 if not select.select(self._fd, (), (), timeout_s)[0]:
                     return []
                 timeout_s = 0.0
             except ConnectionRefusedError:
                 continue    # ICMP port unreachable for something we sent: not a datagram
+
+    def _spin(self, spin_s: float):
+        """The first datagram that arrives within spin_s, polling without sleeping; None if none did."""
+        recvfrom = self._recvfrom
+        perf = time.perf_counter
+        end = perf() + spin_s
+        while perf() < end:
+            try:
+                return recvfrom(65535)
+            except (BlockingIOError, ConnectionRefusedError):
+                pass
+        return None
 
     def close(self) -> None:
         self._sock.close()

@@ -91,6 +91,9 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--log-dir", metavar="DIR", help="log folder (default ./runs/plant-<UTC timestamp>)")
     p.add_argument("--give-up-after-wall-s", type=_positive, metavar="S",
                    help="lockstep: exit 3 after S wall seconds without the controller's answer")
+    p.add_argument("--spin-wait-wall-s", type=_finite, metavar="S",
+                   help="lockstep: poll for the controller's answer S wall seconds before sleeping (0: sleep at "
+                        "once; only worth it when the controller has a CPU of its own)")
     return p
 
 
@@ -152,6 +155,8 @@ def build_config(args) -> tuple:
         clock = replace(clock, mode=args.clock)
     if args.give_up_after_wall_s is not None:
         clock = replace(clock, give_up_after_wall_s=args.give_up_after_wall_s)
+    if args.spin_wait_wall_s is not None:
+        clock = replace(clock, spin_wait_wall_s=args.spin_wait_wall_s)
     mav = cfg.mavlink
     if args.listen_port is not None:
         mav = replace(mav, listen_port=args.listen_port)
@@ -160,6 +165,10 @@ def build_config(args) -> tuple:
     if args.gcs_address is not None:
         mav = replace(mav, gcs_address=args.gcs_address)
     cfg = replace(cfg, clock=clock, mavlink=mav)
+    try:
+        clock.validate()
+    except ValueError as exc:
+        raise UsageError(f"clock: {exc}") from None
     from .transport import parse_address
     try:
         if parse_address(cfg.mavlink.controller_address) is None:

@@ -78,6 +78,14 @@ class ClockConfig:
     resend_after_wall_s: float = 0.05   # lockstep: re-send a frame that got no answer
     give_up_after_wall_s: float = 10.0  # lockstep: exit non-zero after this long without an answer
     setpoint_timeout_sim_s: float = 1.0  # realtime: failsafe after this long without a setpoint (COM_OF_LOSS_T)
+    spin_wait_wall_s: float = 0.0       # lockstep: poll for the answer this long before sleeping (0: sleep at once)
+
+    def validate(self):
+        for name in ("resend_after_wall_s", "give_up_after_wall_s", "setpoint_timeout_sim_s"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"{name} must be > 0")
+        if not 0 <= self.spin_wait_wall_s <= self.resend_after_wall_s:
+            raise ValueError("spin_wait_wall_s must be >= 0 and <= resend_after_wall_s")
 
 
 @dataclass(frozen=True)

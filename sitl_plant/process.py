@@ -10,7 +10,9 @@ Clocks (config clock.mode, or --clock):
   HIGHRES_IMU + ODOMETRY stamped t_k -> wait for the SET_ACTUATOR_CONTROL_TARGET from the controller's system
   id stamped exactly t_k (setpoints for other times are counted and ignored) -> apply_setpoint(controls[3],
   controls[0:3]) -> ground-truth row -> step_frame(). This is mission.inprocess.fly()'s order, so the two-process
-  ground truth equals the in-process one bit for bit. No answer within clock.resend_after_wall_s: the same bytes
+  ground truth equals the in-process one bit for bit (the row is taken before the step and written to the file
+  after the next frame is sent, while the controller computes). With clock.spin_wait_wall_s > 0 the wait
+  polls the socket that long before it sleeps in select() (for a controller on a CPU of its own). No answer within clock.resend_after_wall_s: the same bytes
   are sent again (a lost datagram costs one resend, not the run); "waiting for controller ..." on stderr at most
   once per wall second, the first after min(1 s, give-up / 2), each with a HEARTBEAT (so a GCS keeps the link);
   after clock.give_up_after_wall_s: a message, logs flushed, exit code 3. An answer with a NaN/inf control
@@ -194,6 +196,7 @@ class PlantProcess:
         self.failsafe_active = False
         self.failsafe = {"entries": 0, "first_entry_t_s": None, "frames": 0, "touchdown_disarm_t_s": None}
         self._fs_gains = FailsafeGains()
+        self._spin_s = cfg.clock.spin_wait_wall_s if cfg.clock.mode == "lockstep" else 0.0
 
     # -- main ------------------------------------------------------------------------------------------------------
 
@@ -224,21 +227,28 @@ class PlantProcess:
     def _run_lockstep(self) -> int:
         plant, codec, n = self.plant, self.codec, self.n_frames
         perf = time.perf_counter
+        gt_write = self.gt.write
+        row = None
         k = 0
         while self._stop_signal is None and (n is None or k < n):
             fields = fields_from_sensors(plant.sensors())        # sense (once per frame)
             frame = codec.encode_frame(fields)                   # encode
             self._send_frame(frame, fields)                      # send (with the streams due)
+            if row is not None:                                  # the previous frame's row, written while the
+                gt_write(row)                                    # controller computes this frame's answer
+                row = None
             controls = self._await_answer(fields.time_usec, frame)   # receive, decode
             if controls is None:
                 break
             t = perf()
             if controls is not _HELD:                            # step
                 plant.apply_setpoint(controls[3], controls[0:3])
-            self.gt.write(groundtruth_row(plant))
+            row = groundtruth_row(plant)
             plant.step_frame()
             self.step_wall_s += perf() - t
             k += 1
+        if row is not None:
+            gt_write(row)
         self.frames = k
         code = EXIT_OK
         if self.exit_reason == "gave_up":
@@ -335,6 +345,14 @@ class PlantProcess:
         # the controller ran while this process was preempted in sendto). Whatever else came along is read,
         # logged and acted on at the next look.
         got = tr.recv_one()
+        if got is None and self._spin_s > 0.0:
+            # the controller has a CPU of its own: poll instead of sleeping (a sleeping CPU takes ~0.1 ms to wake
+            # on a VM; the answer usually comes within that), then sleep in select() as below
+            perf = time.perf_counter
+            end = perf() + self._spin_s
+            recv_one = tr.recv_one
+            while got is None and perf() < end:
+                got = recv_one()
         batch = (got,) if got is not None else ()
         while True:
             if batch:

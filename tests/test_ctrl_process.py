@@ -9,6 +9,7 @@ import json
 import math
 import signal
 import socket
+import threading
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -71,15 +72,18 @@ def texts(peer, severity=None):
 # ---------------------------------------------------------------------------------------------------------
 # Transports: one contract, every implementation
 # ---------------------------------------------------------------------------------------------------------
-def _udp_pair():
-    a, b = UdpTransport(0), UdpTransport(0)
+def _udp_pair(spin_wait_s=0.0):
+    a, b = UdpTransport(0, spin_wait_s=spin_wait_s), UdpTransport(0, spin_wait_s=spin_wait_s)
     b.remote = a.address
     return a, b
 
 
-@pytest.fixture(params=["udp", "memory"])
+@pytest.fixture(params=["udp", "udp-polling", "memory"])
 def transport_pair(request):
-    a, b = _udp_pair() if request.param == "udp" else MemoryTransport.pair()
+    if request.param == "memory":
+        a, b = MemoryTransport.pair()
+    else:
+        a, b = _udp_pair(0.002 if request.param == "udp-polling" else 0.0)
     yield a, b
     a.close()
     b.close()
@@ -518,6 +522,29 @@ def test_port_in_use_exits_2(tmp_path):
     assert rc == 2
     assert str(port) in err and "in use" in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_polling_transport_gets_a_datagram_sent_while_it_polls():
+    a, b = _udp_pair(spin_wait_s=0.05)
+    try:
+        timer = threading.Timer(0.01, lambda: a.send(b"late", b.address))
+        timer.start()
+        t0 = time.monotonic()
+        got = b.recv(1.0)
+        timer.join()
+        assert [d for d, _ in got] == [b"late"] and time.monotonic() - t0 < 0.5
+        with pytest.raises(ValueError, match="spin_wait_s"):
+            UdpTransport(0, spin_wait_s=float("nan"))
+    finally:
+        a.close()
+        b.close()
+
+
+@pytest.mark.parametrize("value", ["nan", "-0.001", "1"])
+def test_bad_spin_wait_exits_2(tmp_path, value):
+    rc, err = run_cli("--mission", HOVER_MISSION, "--controller", "SF", "--listen-port", free_udp_port(),
+                      "--spin-wait-wall-s", value, log_dir=tmp_path / "logs")
+    assert rc == 2 and "--spin-wait-wall-s" in err and len(err.strip().splitlines()) == 1
 
 
 def test_sf_idobc_without_centres_exits_2(tmp_path):

@@ -12,7 +12,7 @@ import pytest
 
 from mission.experiments import packaged_mission
 from mission.inprocess import fly, train_centres
-from mission.launcher import LaunchError, fly_two_process
+from mission.launcher import SPIN_WAIT_S, LaunchError, Placement, fly_two_process, placement
 from mission.logs import read_groundtruth
 from mission.metrics import iae_per_axis
 from offboard_ctrl.config import load_controller_config, load_vehicle_model
@@ -73,9 +73,29 @@ def test_full_square_lockstep_matches_repro(kind, tmp_path):
 
 
 def test_lockstep_is_deterministic(short_hover, tmp_path):
-    a = fly_two_process(str(short_hover), "SF-DOBC", "lockstep", "moderate", None, 7, str(tmp_path / "a"))
+    """Same seed, same bytes, whichever way the two processes wait for each other (one CPU sleeping, or two
+    CPUs polling: auto on a machine with two CPUs)."""
+    a = fly_two_process(str(short_hover), "SF-DOBC", "lockstep", "moderate", None, 7, str(tmp_path / "a"),
+                        lockstep_wait="block")
     b = fly_two_process(str(short_hover), "SF-DOBC", "lockstep", "moderate", None, 7, str(tmp_path / "b"))
     assert Path(a["logs"]["groundtruth"]).read_bytes() == Path(b["logs"]["groundtruth"]).read_bytes()
+    assert a["placement"]["wait"] == "block" and a["placement"]["spin_wait_s"] == 0.0
+    two_cpus = len(os.sched_getaffinity(0)) >= 2
+    assert b["placement"]["wait"] == ("spin" if two_cpus else "block")
+    if two_cpus:
+        assert b["placement"]["controller_cpu"] != b["placement"]["plant_cpu"]
+        assert b["placement"]["spin_wait_s"] > 0
+
+
+def test_placement_never_polls_on_a_shared_cpu():
+    assert placement("lockstep", "auto", {4, 2}) == Placement("spin", 2, 4, SPIN_WAIT_S)
+    assert placement("lockstep", "auto", {3}) == Placement("block", 3, 3, 0.0)
+    assert placement("lockstep", "block", {0, 1}) == Placement("block", 0, 0, 0.0)
+    assert placement("realtime", "auto", {0, 1}) == Placement("free", None, None, 0.0)
+    with pytest.raises(LaunchError, match="two CPUs"):
+        placement("lockstep", "spin", {0})
+    with pytest.raises(ValueError, match="auto, spin or block"):
+        placement("lockstep", "sometimes", {0, 1})
 
 
 def test_realtime_hover_holds_position_like_lockstep(short_hover, tmp_path):

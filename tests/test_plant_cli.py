@@ -54,6 +54,9 @@ def test_port_in_use_is_a_one_line_error_and_exit_2(tmp_path):
     (lambda d: d["mavlink"].update(bogus_key=1), "mavlink.bogus_key"),
     (lambda d: d.pop("coupling"), "coupling"),
     (lambda d: d["wind"].update(turbulence="hurricane"), "wind.turbulence"),
+    (lambda d: d["clock"].update(spin_wait_wall_s=-0.001), "spin_wait_wall_s"),
+    (lambda d: d["clock"].update(spin_wait_wall_s=1.0), "spin_wait_wall_s"),      # longer than the resend
+    (lambda d: d["clock"].update(resend_after_wall_s=0.0), "resend_after_wall_s"),
 ])
 def test_bad_config_names_key_and_file_and_exits_2(tmp_path, edit, key):
     data = yaml.safe_load(default_path("plant.yaml").read_text())
@@ -68,7 +71,8 @@ def test_bad_config_names_key_and_file_and_exits_2(tmp_path, edit, key):
 
 def test_bad_flags_exit_2(tmp_path):
     for args in (["--controller-address", "nowhere"], ["--start-ned", "1,2"], ["--wind", "hurricane"],
-                 ["--controller-address", "none"]):
+                 ["--controller-address", "none"], ["--spin-wait-wall-s", "-1"], ["--spin-wait-wall-s", "nan"],
+                 ["--spin-wait-wall-s", "5"]):
         r = run_cli(args + ["--listen-port", free_udp_port(), "--log-dir", tmp_path / "l"], timeout=10)
         assert r.returncode == 2, args
         assert r.stderr.strip()

@@ -85,9 +85,11 @@ def hover_run(tmp_mod, gcs):
 
 @pytest.fixture(scope="module")
 def light_runs(tmp_mod):
-    """Two identical 0.5 s runs in light turbulence, seed 7, time-varying setpoints."""
+    """Two 0.5 s runs in light turbulence, seed 7, time-varying setpoints; the second polls for its answers
+    (clock.spin_wait_wall_s) instead of sleeping at once: waiting differently must change nothing."""
     args = ["--duration-s", "0.5", "--wind", "light", "--seed", "7"]
-    return [run_plant(tmp_mod, f"light{i}", args, lambda f: varying_controls(f.time_usec)) for i in range(2)]
+    return [run_plant(tmp_mod, f"light{i}", args + ["--spin-wait-wall-s", "0" if i == 0 else "0.002"],
+                      lambda f: varying_controls(f.time_usec)) for i in range(2)]
 
 
 # ---------------------------------------------------------------------------------------------------------------
