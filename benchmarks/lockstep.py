@@ -1,8 +1,8 @@
 """Two-process speed: the bare pymavlink UDP ping-pong ceiling, lockstep throughput, real-time latency.
 
 Prints, in one run:
-  1. the ping-pong rate between two processes (one ODOMETRY + HIGHRES_IMU datagram pair out, one
-     SET_ACTUATOR_CONTROL_TARGET back, pymavlink pack/parse on both sides), measured three ways: both on one CPU
+  1. the ping-pong rate between two processes (one datagram holding HIGHRES_IMU + ODOMETRY out, as the plant
+     sends a frame, one SET_ACTUATOR_CONTROL_TARGET back, pymavlink pack/parse on both sides), measured three ways: both on one CPU
      sleeping in recv, on the scheduler's choice of CPUs sleeping, and on two CPUs polling the socket (what
      `sitl-mission fly` does in lockstep with two CPUs); the fastest is the ceiling for any lockstep loop;
   2. the lockstep steps per second of the 31 s square (500 Hz frames, 1 kHz physics) flown by sitl-plant and
@@ -80,8 +80,7 @@ def ping_pong(n: int = 20000, cpu: int | None = None, peer_cpu: int | None = Non
         imu = mavlink.MAVLink_highres_imu_message(i, 0, 0, -9.81, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 63, 0)
         odo = mavlink.MAVLink_odometry_message(i, 1, 1, 0, 0, -2, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, [nan] * 21,
                                                [nan] * 21, 0, 0, 0)
-        sock.sendto(imu.pack(mav), ("127.0.0.1", port))
-        sock.sendto(odo.pack(mav), ("127.0.0.1", port))
+        sock.sendto(imu.pack(mav) + odo.pack(mav), ("127.0.0.1", port))
         while True:
             data, _ = recvfrom(4096)
             if any(m.get_msgId() == mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET

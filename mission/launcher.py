@@ -161,7 +161,8 @@ def placement(clock: str, wait: str = "auto", cpus=None) -> Placement:
       is what costs (a bare UDP round trip between two CPUs: 85-90 us sleeping, 6-7 us polling, here on a VM),
       and each process keeps its caches. Costs two busy CPUs for the flight.
     - "block" (auto with one CPU): both on one CPU, sleeping in select(); each hand-over a context switch. Never
-      spin on a shared CPU: the poller would hold the CPU its peer needs.
+      spin on a shared CPU: the poller would hold the CPU its peer needs. Two lockstep flights at once on the
+      same CPUs share them too: fly them with "block" (or one after the other).
     realtime: no pinning, no polling (frames are paced by the wall clock)."""
     if wait not in ("auto", "spin", "block"):
         raise ValueError(f"wait must be auto, spin or block, got {wait!r}")
@@ -204,6 +205,9 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
         centres_path = run / "centres.yaml"
         centres_path.write_text(yaml.safe_dump(centres.to_dict()))
         ctrl_args = ["--centres", str(centres_path)]
+    # the launcher decides how the pair waits (it owns the CPU placement): its value overrides the plant file's,
+    # within the file's resend interval (a poll longer than that would delay the resend)
+    plant_spin_s = min(where.spin_wait_s, plant_cfg.clock.resend_after_wall_s)
     plant_port, ctrl_port = free_udp_port(), free_udp_port()
     while ctrl_port == plant_port:
         ctrl_port = free_udp_port()
@@ -213,7 +217,7 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
                   "--start-ned", f"{x!r},{-y!r},{-z!r}", "--start-yaw-deg", repr(-math.degrees(plan.start_yaw_rad)),
                   "--duration-s", repr(plan.duration_s), "--listen-port", str(plant_port),
                   "--controller-address", f"127.0.0.1:{ctrl_port}", "--log-dir", str(run / "plant"),
-                  "--spin-wait-wall-s", repr(where.spin_wait_s)]
+                  "--spin-wait-wall-s", repr(plant_spin_s)]
     if plant_config:
         plant_args += ["--config", plant_config]
     ctrl_cli = ["offboard_ctrl.cli", "--mission", str(mission_path), "--controller", controller,

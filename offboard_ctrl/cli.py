@@ -134,7 +134,7 @@ def setup(args):
         transport.close()
         raise UsageError(f"cannot create log directory: {exc}") from None
     options = LoopOptions(listen_port=transport.address[1], stale_after_s=cfg.guard.stale_after_s,
-                          peer_timeout_s=args.peer_timeout_s)
+                          peer_timeout_s=args.peer_timeout_s, spin_wait_s=args.spin_wait_wall_s)
     return ControllerProcess(link, controller, plan, log, options)
 
 

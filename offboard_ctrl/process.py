@@ -49,6 +49,7 @@ class LoopOptions:
     progress_period_s: float = 5.0       # simulated seconds between progress lines
     max_wait_s: float = 0.05             # longest single wait (signal responsiveness)
     answers_kept: int = 64               # re-sendable answers
+    spin_wait_s: float = 0.0             # the transport's poll before sleeping: for the summary only
 
 
 class RunLog:
@@ -286,6 +287,8 @@ class ControllerProcess:
             # process CPU per answer outside controller.step: receive, decode, encode, send, logs, bookkeeping
             "other_cpu_us_per_frame": 1e6 * (cpu_s - self.step_s) / frames if self.frames else None,
             "link": self.link.stats(),
+            "lockstep_wait": {"spin_wait_s": self.opt.spin_wait_s,
+                              "cpus": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None},
         }
 
     def _finish(self, code: int, reason: str) -> None:

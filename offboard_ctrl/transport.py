@@ -78,9 +78,10 @@ class UdpTransport:
                 raise       # ECONNREFUSED: an ICMP for an earlier datagram; the peer may come back
 
     def recv(self, timeout_s: float) -> list[tuple[bytes, object]]:
-        """The first datagram, waiting at most timeout_s for it; the rest of a burst comes with the next calls
-        (without waiting). Not draining the socket saves a failing recvfrom (and its exception) per frame, and a
-        frame is answered before the stream messages queued behind it are read."""
+        """The first datagram, waiting at most timeout_s for it (polling for up to spin_wait_s of that, then
+        sleeping in select()); the rest of a burst comes with the next calls (without waiting). Not draining the
+        socket saves a failing recvfrom (and its exception) per frame, and a frame is answered before any
+        datagram queued behind it is read."""
         recvfrom = self._recvfrom
         while True:
             try:
@@ -89,10 +90,11 @@ class UdpTransport:
                 if timeout_s <= 0.0:
                     return []
                 if self.spin_wait_s > 0.0:
+                    t0 = time.monotonic()
                     got = self._spin(min(self.spin_wait_s, timeout_s))
                     if got is not None:
                         return [got]
-                    timeout_s -= self.spin_wait_s
+                    timeout_s -= time.monotonic() - t0          # the time really spent (preemption included)
                     if timeout_s <= 0.0:
                         return []
                 if not select.select(self._fd, (), (), timeout_s)[0]:

@@ -166,9 +166,11 @@ def build_config(args) -> tuple:
         mav = replace(mav, gcs_address=args.gcs_address)
     cfg = replace(cfg, clock=clock, mavlink=mav)
     try:
-        clock.validate()
+        clock.validate()            # the file's values were checked on load: only a flag can fail here
     except ValueError as exc:
-        raise UsageError(f"clock: {exc}") from None
+        source = args.config or "the packaged plant.yaml"
+        raise UsageError(f"--spin-wait-wall-s {args.spin_wait_wall_s!r}: {exc} (clock.resend_after_wall_s is "
+                         f"{clock.resend_after_wall_s!r} in {source})") from None
     from .transport import parse_address
     try:
         if parse_address(cfg.mavlink.controller_address) is None:

@@ -72,6 +72,9 @@ class MavlinkConfig:
     sys_status_rate_hz: float = 1.0
 
 
+MAX_SPIN_WAIT_S = 0.05      # longest lockstep poll before sleeping: it also bounds how late a signal is seen
+
+
 @dataclass(frozen=True)
 class ClockConfig:
     mode: Literal["lockstep", "realtime"] = "lockstep"
@@ -84,8 +87,8 @@ class ClockConfig:
         for name in ("resend_after_wall_s", "give_up_after_wall_s", "setpoint_timeout_sim_s"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0")
-        if not 0 <= self.spin_wait_wall_s <= self.resend_after_wall_s:
-            raise ValueError("spin_wait_wall_s must be >= 0 and <= resend_after_wall_s")
+        if not 0 <= self.spin_wait_wall_s <= min(MAX_SPIN_WAIT_S, self.resend_after_wall_s):
+            raise ValueError(f"spin_wait_wall_s must be >= 0 and <= min({MAX_SPIN_WAIT_S} s, resend_after_wall_s)")
 
 
 @dataclass(frozen=True)

@@ -12,8 +12,8 @@ Clocks (config clock.mode, or --clock):
   controls[0:3]) -> ground-truth row -> step_frame(). This is mission.inprocess.fly()'s order, so the two-process
   ground truth equals the in-process one bit for bit (the row is taken before the step and written to the file
   after the next frame is sent, while the controller computes). With clock.spin_wait_wall_s > 0 the wait
-  polls the socket that long before it sleeps in select() (for a controller on a CPU of its own). No answer within clock.resend_after_wall_s: the same bytes
-  are sent again (a lost datagram costs one resend, not the run); "waiting for controller ..." on stderr at most
+  polls the socket that long before it sleeps in select() (for a controller on a CPU of its own; counted as
+  answers_while_polling in the summary). No answer within clock.resend_after_wall_s: the same bytes are sent again (a lost datagram costs one resend, not the run); "waiting for controller ..." on stderr at most
   once per wall second, the first after min(1 s, give-up / 2), each with a HEARTBEAT (so a GCS keeps the link);
   after clock.give_up_after_wall_s: a message, logs flushed, exit code 3. An answer with a NaN/inf control
   answers the frame but is rejected: the previous setpoint is held (counted). A controller must answer a
@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import struct
 import sys
@@ -197,6 +198,7 @@ class PlantProcess:
         self.failsafe = {"entries": 0, "first_entry_t_s": None, "frames": 0, "touchdown_disarm_t_s": None}
         self._fs_gains = FailsafeGains()
         self._spin_s = cfg.clock.spin_wait_wall_s if cfg.clock.mode == "lockstep" else 0.0
+        self.answers_while_polling = 0
 
     # -- main ------------------------------------------------------------------------------------------------------
 
@@ -230,26 +232,28 @@ class PlantProcess:
         gt_write = self.gt.write
         row = None
         k = 0
-        while self._stop_signal is None and (n is None or k < n):
-            fields = fields_from_sensors(plant.sensors())        # sense (once per frame)
-            frame = codec.encode_frame(fields)                   # encode
-            self._send_frame(frame, fields)                      # send (with the streams due)
-            if row is not None:                                  # the previous frame's row, written while the
-                gt_write(row)                                    # controller computes this frame's answer
-                row = None
-            controls = self._await_answer(fields.time_usec, frame)   # receive, decode
-            if controls is None:
-                break
-            t = perf()
-            if controls is not _HELD:                            # step
-                plant.apply_setpoint(controls[3], controls[0:3])
-            row = groundtruth_row(plant)
-            plant.step_frame()
-            self.step_wall_s += perf() - t
-            k += 1
-        if row is not None:
-            gt_write(row)
-        self.frames = k
+        try:
+            while self._stop_signal is None and (n is None or k < n):
+                fields = fields_from_sensors(plant.sensors())        # sense (once per frame)
+                frame = codec.encode_frame(fields)                   # encode
+                self._send_frame(frame, fields)                      # send (with the streams due)
+                if row is not None:                                  # the previous frame's row, written while
+                    gt_write(row)                                    # the controller computes this answer
+                    row = None
+                controls = self._await_answer(fields.time_usec, frame)   # receive, decode
+                if controls is None:
+                    break
+                t = perf()
+                if controls is not _HELD:                            # step
+                    plant.apply_setpoint(controls[3], controls[0:3])
+                row = groundtruth_row(plant)
+                plant.step_frame()
+                self.step_wall_s += perf() - t
+                k += 1
+        finally:                                                     # an exception loses no row either
+            if row is not None:
+                gt_write(row)
+            self.frames = k
         code = EXIT_OK
         if self.exit_reason == "gave_up":
             code = EXIT_GAVE_UP
@@ -351,8 +355,10 @@ class PlantProcess:
             perf = time.perf_counter
             end = perf() + self._spin_s
             recv_one = tr.recv_one
-            while got is None and perf() < end:
+            while got is None and perf() < end and self._stop_signal is None:
                 got = recv_one()
+            if got is not None:
+                self.answers_while_polling += 1
         batch = (got,) if got is not None else ()
         while True:
             if batch:
@@ -656,6 +662,8 @@ class PlantProcess:
                           "ignored_by_reason": dict(self.ignored), "rejected_nonfinite": self.rejected_nonfinite},
             "malformed_datagrams": self.malformed,
             "resends": self.resends,
+            "lockstep_wait": {"spin_wait_wall_s": self._spin_s, "answers_while_polling": self.answers_while_polling,
+                              "cpus": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None},
             "latency_ms": lat_ms,
             "missed_frames": self.missed_frames if cfg.clock.mode == "realtime" else None,
             "clock_slips": self.clock_slips,

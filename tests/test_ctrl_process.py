@@ -524,15 +524,24 @@ def test_port_in_use_exits_2(tmp_path):
     assert len(err.strip().splitlines()) == 1
 
 
-def test_polling_transport_gets_a_datagram_sent_while_it_polls():
-    a, b = _udp_pair(spin_wait_s=0.05)
+def test_polling_transport_gets_a_datagram_sent_while_it_polls(monkeypatch):
+    import offboard_ctrl.transport as tr
+
+    def no_sleeping(*_args):
+        raise AssertionError("select() called: the transport slept instead of polling")
+
+    a, b = _udp_pair(spin_wait_s=0.5)
     try:
+        monkeypatch.setattr(tr.select, "select", no_sleeping)
         timer = threading.Timer(0.01, lambda: a.send(b"late", b.address))
         timer.start()
-        t0 = time.monotonic()
-        got = b.recv(1.0)
+        got = b.recv(1.0)                          # arrives 10 ms into the 0.5 s poll: no select() needed
         timer.join()
-        assert [d for d, _ in got] == [b"late"] and time.monotonic() - t0 < 0.5
+        assert [d for d, _ in got] == [b"late"]
+        monkeypatch.undo()
+        t0 = time.monotonic()
+        assert b.recv(0.01) == []                  # a timeout shorter than the poll still bounds the wait
+        assert time.monotonic() - t0 < 0.25
         with pytest.raises(ValueError, match="spin_wait_s"):
             UdpTransport(0, spin_wait_s=float("nan"))
     finally:

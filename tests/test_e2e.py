@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from mission.experiments import packaged_mission
 from mission.inprocess import fly, train_centres
@@ -17,7 +18,7 @@ from mission.logs import read_groundtruth
 from mission.metrics import iae_per_axis
 from offboard_ctrl.config import load_controller_config, load_vehicle_model
 from offboard_ctrl.waypoints import load_mission
-from sitl_plant.config import load_plant_config, load_vehicle
+from sitl_plant.config import default_path, load_plant_config, load_vehicle
 
 PLANT = load_plant_config()
 VEH = load_vehicle()
@@ -85,6 +86,25 @@ def test_lockstep_is_deterministic(short_hover, tmp_path):
     if two_cpus:
         assert b["placement"]["controller_cpu"] != b["placement"]["plant_cpu"]
         assert b["placement"]["spin_wait_s"] > 0
+    for res in (a, b):                       # what the children really ran with
+        where = res["placement"]
+        plant = json.loads((Path(res["logs"]["run"]) / "plant" / "summary.json").read_text())["lockstep_wait"]
+        ctrl = json.loads((Path(res["logs"]["run"]) / "controller" / "summary.json").read_text())["lockstep_wait"]
+        assert plant["cpus"] == [where["plant_cpu"]] and ctrl["cpus"] == [where["controller_cpu"]]
+        assert plant["spin_wait_wall_s"] == ctrl["spin_wait_s"] == where["spin_wait_s"]
+        assert (plant["answers_while_polling"] > 0) == (where["wait"] == "spin")
+
+
+def test_the_launchers_poll_stays_within_a_plant_files_resend(short_hover, tmp_path):
+    data = yaml.safe_load(default_path("plant.yaml").read_text())
+    data["clock"]["resend_after_wall_s"] = 0.001
+    cfg = tmp_path / "fast-resend.yaml"
+    cfg.write_text(yaml.safe_dump(data))
+    res = fly_two_process(str(short_hover), "SF", "lockstep", "light", None, 1, str(tmp_path / "run"),
+                          plant_config=str(cfg))
+    plant = json.loads((Path(res["logs"]["run"]) / "plant" / "summary.json").read_text())
+    assert plant["exit_reason"] == "duration"
+    assert plant["lockstep_wait"]["spin_wait_wall_s"] == min(res["placement"]["spin_wait_s"], 0.001)
 
 
 def test_placement_never_polls_on_a_shared_cpu():

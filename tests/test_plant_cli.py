@@ -69,6 +69,18 @@ def test_bad_config_names_key_and_file_and_exits_2(tmp_path, edit, key):
     assert len(r.stderr.strip().splitlines()) == 1
 
 
+def test_a_poll_longer_than_the_files_resend_names_the_flag_and_the_file(tmp_path):
+    data = yaml.safe_load(default_path("plant.yaml").read_text())
+    data["clock"]["resend_after_wall_s"] = 0.001
+    path = tmp_path / "fast-resend.yaml"
+    path.write_text(yaml.safe_dump(data))
+    r = run_cli(["--config", path, "--spin-wait-wall-s", "0.002", "--listen-port", free_udp_port(),
+                 "--log-dir", tmp_path / "l"], timeout=10)
+    assert r.returncode == 2
+    assert "--spin-wait-wall-s" in r.stderr and str(path) in r.stderr and "resend_after_wall_s" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
 def test_bad_flags_exit_2(tmp_path):
     for args in (["--controller-address", "nowhere"], ["--start-ned", "1,2"], ["--wind", "hurricane"],
                  ["--controller-address", "none"], ["--spin-wait-wall-s", "-1"], ["--spin-wait-wall-s", "nan"],

@@ -212,6 +212,9 @@ def test_two_runs_with_one_seed_are_byte_identical(light_runs):
     assert c1 == 0 and c2 == 0, (e1, e2)
     a, b = (d1 / "groundtruth.csv").read_bytes(), (d2 / "groundtruth.csv").read_bytes()
     assert a == b
+    sleeping, polling = summary(d1)["lockstep_wait"], summary(d2)["lockstep_wait"]
+    assert sleeping["spin_wait_wall_s"] == 0.0 and sleeping["answers_while_polling"] == 0
+    assert polling["spin_wait_wall_s"] == 0.002 and polling["answers_while_polling"] > 0
     gust = [r[COLUMNS.index("gust_u_m_s")] for r in read_csv(d1 / "groundtruth.csv")]
     assert len(set(gust)) > 100                        # the wind is really on
 
