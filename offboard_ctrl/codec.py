@@ -18,6 +18,7 @@ a few attributes and one `pack`.
 """
 from __future__ import annotations
 
+import operator
 import struct
 from collections import namedtuple
 
@@ -71,7 +72,9 @@ class _FastSpec:
             i += n
         self.record = namedtuple(cls.msgname, cls.fieldnames)
         self.slots = tuple(slots[name] for name in cls.fieldnames)
-        self.arrays = any(isinstance(s, slice) for s in self.slots)
+        # arrays, or a declaration order unlike the wire's (sorted by size): pick the fields out of the flat tuple
+        self.arrays = self.slots != tuple(range(len(self.slots)))
+        self._fields_of = operator.itemgetter(*self.slots)      # flat unpacked tuple -> the record's fields
 
     def decode(self, payload):
         if len(payload) < self.size:
@@ -79,11 +82,10 @@ class _FastSpec:
         elif len(payload) > self.size:          # extension fields newer than our dialect
             payload = payload[:self.size]
         flat = self.unpack(payload)
-        if not self.arrays:
-            return self.record._make(flat)
-        return self.record._make([flat[s] for s in self.slots])
+        return _tuple_new(self.record, self._fields_of(flat) if self.arrays else flat)
 
 
+_tuple_new = tuple.__new__                      # what namedtuple._make does, without its bound-method lookup
 _FAST = {cls.id: _FastSpec(cls) for cls in FAST_MESSAGES} if _crc16 is not None else {}
 _MAP = mavlink2.mavlink_map
 
