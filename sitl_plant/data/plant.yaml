@@ -44,5 +44,5 @@ clock:
   setpoint_timeout_sim_s: 1.0
   # lockstep: after sending a frame, poll the socket this long (wall seconds) before sleeping in select().
   # Worth it only when the controller has a CPU of its own (a sleeping CPU takes ~0.1 ms to wake on a VM);
-  # never on one shared CPU. sitl-mission fly sets it itself (see README, Performance).
+  # never on one shared CPU. sitl-mission fly sets it itself (README: "How a lockstep pair waits").
   spin_wait_wall_s: 0.0
