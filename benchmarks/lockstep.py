@@ -5,11 +5,13 @@ Prints, in one run:
      sends a frame, one SET_ACTUATOR_CONTROL_TARGET back, pymavlink pack/parse on both sides), measured three ways: both on one CPU
      sleeping in recv, on the scheduler's choice of CPUs sleeping, and on two CPUs polling the socket (what
      `sitl-mission fly` does in lockstep with two CPUs); the fastest is the ceiling for any lockstep loop;
+  1b. the bare UDP round trip (no MAVLink) the same ways: what a hand-over between the two processes costs;
   2. the lockstep steps per second of the 31 s square (500 Hz frames, 1 kHz physics) flown by sitl-plant and
      offboard-ctrl (`sitl-mission fly`), from the plant's summary (its loop only, start-up excluded);
   3. their ratio and the real-time factor (targets: >= 8x real time, >= 0.5 of the ceiling);
   4. a real-time run: telemetry-to-setpoint latency median and p99 (target p99 <= 1 ms) and missed frames.
 Run: python benchmarks/lockstep.py [--controller SF-iDOBC] [--realtime-mission square] [--lockstep-wait auto]
+     [--repeat N]
 """
 from __future__ import annotations
 
@@ -61,6 +63,41 @@ def _echo(port_queue, n, cpu, poll):
                 got += 1
 
 
+def _bare_echo(port_queue, n, cpu, poll):
+    if cpu is not None:
+        os.sched_setaffinity(0, {cpu})
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    port_queue.put(sock.getsockname()[1])
+    recvfrom = _receiver(sock, poll)
+    for _ in range(n):
+        data, addr = recvfrom(4096)
+        sock.sendto(data[:40], addr)
+
+
+def bare_round_trip_us(n: int = 20000, cpu: int | None = None, peer_cpu: int | None = None,
+                       poll: bool = False) -> float:
+    """Microseconds per UDP round trip with no MAVLink at all (330 bytes out, 40 back): the hand-over alone."""
+    q = mp.Queue()
+    peer = mp.Process(target=_bare_echo, args=(q, n, peer_cpu, poll), daemon=True)
+    peer.start()
+    port = q.get()
+    old = os.sched_getaffinity(0)
+    if cpu is not None:
+        os.sched_setaffinity(0, {cpu})
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    recvfrom = _receiver(sock, poll)
+    data, addr = bytes(330), ("127.0.0.1", port)
+    t0 = time.perf_counter()
+    for _ in range(n):
+        sock.sendto(data, addr)
+        recvfrom(4096)
+    us = 1e6 * (time.perf_counter() - t0) / n
+    os.sched_setaffinity(0, old)
+    peer.join(timeout=5)
+    return us
+
+
 def ping_pong(n: int = 20000, cpu: int | None = None, peer_cpu: int | None = None, poll: bool = False) -> float:
     """Round trips per second between two processes with pymavlink on both ends: this one on `cpu`, the echo on
     `peer_cpu` (None: the scheduler's choice); `poll`: both poll their socket instead of sleeping in recv."""
@@ -99,26 +136,42 @@ def main():
     ap.add_argument("--realtime-mission", default="square")
     ap.add_argument("--lockstep-wait", choices=("auto", "spin", "block"), default="auto",
                     help="as sitl-mission fly --lockstep-wait (auto: spin with two CPUs)")
+    ap.add_argument("--repeat", type=int, default=1, help="ceiling + lockstep flight pairs (default 1)")
     args = ap.parse_args()
+    if args.repeat < 1:
+        ap.error("--repeat must be >= 1")
 
     cpus = sorted(os.sched_getaffinity(0))
-    free = ping_pong()
-    same = ping_pong(cpu=cpus[0], peer_cpu=cpus[0])
-    ways = {"both on one CPU": same, "scheduler's choice": free}
+    bare = {"one CPU sleeping": bare_round_trip_us(cpu=cpus[0], peer_cpu=cpus[0])}
     if len(cpus) >= 2:
-        ways["two CPUs polling"] = ping_pong(cpu=cpus[1], peer_cpu=cpus[0], poll=True)
-    ceiling = max(ways.values())
-    print(f"ping-pong ceiling (pymavlink, two processes, UDP loopback): {ceiling:8.0f} round trips/s (the fastest "
-          f"of: " + ", ".join(f"{k} {v:.0f}" for k, v in ways.items()) + ")")
+        bare["two CPUs sleeping"] = bare_round_trip_us(cpu=cpus[1], peer_cpu=cpus[0])
+        bare["two CPUs polling"] = bare_round_trip_us(cpu=cpus[1], peer_cpu=cpus[0], poll=True)
+    print("bare UDP round trip, no MAVLink (the hand-over alone): "
+          + ", ".join(f"{k} {v:.1f} us" for k, v in bare.items()))
+    ratios = []
     with tempfile.TemporaryDirectory() as tmp:
-        res = fly_two_process("square", args.controller, "lockstep", args.wind, None, 1, f"{tmp}/ls",
-                              lockstep_wait=args.lockstep_wait)
-        s = json.loads((Path(res["logs"]["run"]) / "plant" / "summary.json").read_text())
-        steps = s["frames"] / s["wall_time_s"]
-        print(f"lockstep square ({args.controller}, {s['frames']} frames, 500 Hz / 1 kHz, "
-              f"{res['placement']['wait']}): {steps:8.0f} steps/s, "
-              f"real-time factor {s['real_time_factor']:.1f}x, ratio to ceiling {steps / ceiling:.2f} "
-              f"(launcher wall time incl. start-up and k-means training {res['wall_time_s']:.1f} s)")
+        for rep in range(args.repeat):
+            # the ceiling is measured right before each flight: the shared machine's speed drifts
+            ways = {"both on one CPU": ping_pong(cpu=cpus[0], peer_cpu=cpus[0]), "scheduler's choice": ping_pong()}
+            if len(cpus) >= 2:
+                ways["two CPUs polling"] = ping_pong(cpu=cpus[1], peer_cpu=cpus[0], poll=True)
+            ceiling = max(ways.values())
+            print(f"ping-pong ceiling (pymavlink, two processes, UDP loopback): {ceiling:8.0f} round trips/s (the "
+                  f"fastest of: " + ", ".join(f"{k} {v:.0f}" for k, v in ways.items()) + ")")
+            res = fly_two_process("square", args.controller, "lockstep", args.wind, None, 1, f"{tmp}/ls{rep}",
+                                  lockstep_wait=args.lockstep_wait)
+            s = json.loads((Path(res["logs"]["run"]) / "plant" / "summary.json").read_text())
+            steps = s["frames"] / s["wall_time_s"]
+            ratios.append(steps / ceiling)
+            print(f"lockstep square ({args.controller}, {s['frames']} frames, 500 Hz / 1 kHz, "
+                  f"{res['placement']['wait']}): {steps:8.0f} steps/s, "
+                  f"real-time factor {s['real_time_factor']:.1f}x, ratio to ceiling {steps / ceiling:.2f} "
+                  f"(launcher wall time incl. start-up and k-means training {res['wall_time_s']:.1f} s)")
+        if args.repeat > 1:
+            ratios.sort()
+            print(f"ratio to ceiling over {args.repeat} repeats: median {ratios[len(ratios) // 2]:.2f}, "
+                  f"min {ratios[0]:.2f}, max {ratios[-1]:.2f}, {sum(r >= 0.5 for r in ratios)} of {args.repeat} "
+                  f">= 0.5")
         rt = fly_two_process(args.realtime_mission, args.controller, "realtime", args.wind, None, 1, f"{tmp}/rt")
         r = json.loads((Path(rt["logs"]["run"]) / "plant" / "summary.json").read_text())
         lat = r["latency_ms"]

@@ -158,7 +158,7 @@ def placement(clock: str, wait: str = "auto", cpus=None) -> Placement:
 
     - "spin" (auto with >= 2 CPUs): the controller on the first allowed CPU, the plant on the second, each polling
       its socket for up to SPIN_WAIT_S before it sleeps. No CPU goes idle between hand-overs: waking an idle CPU
-      is what costs (a bare UDP round trip between two CPUs: 85-90 us sleeping, 6-7 us polling, here on a VM),
+      is what costs (a bare UDP round trip between two CPUs: 88-90 us sleeping, 7-9 us polling, here on a VM),
       and each process keeps its caches. Costs two busy CPUs for the flight.
     - "block" (auto with one CPU): both on one CPU, sleeping in select(); each hand-over a context switch. Never
       spin on a shared CPU: the poller would hold the CPU its peer needs. Two lockstep flights at once on the
