@@ -16,6 +16,7 @@ Run: python benchmarks/lockstep.py [--controller SF-iDOBC] [--realtime-mission s
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import multiprocessing as mp
 import os
@@ -44,13 +45,18 @@ def _receiver(sock, poll: bool):
     return recvfrom
 
 
-def _echo(port_queue, n, cpu, poll):
+def _echo_socket(port_queue, cpu, poll):
+    """The echo side's bound socket (its port sent back through port_queue) and its receive function."""
     if cpu is not None:
         os.sched_setaffinity(0, {cpu})
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     port_queue.put(sock.getsockname()[1])
-    recvfrom = _receiver(sock, poll)
+    return sock, _receiver(sock, poll)
+
+
+def _echo(port_queue, n, cpu, poll):
+    sock, recvfrom = _echo_socket(port_queue, cpu, poll)
     mav = mavlink.MAVLink(None, srcSystem=2, srcComponent=191)
     got = 0
     while got < n:
@@ -64,69 +70,62 @@ def _echo(port_queue, n, cpu, poll):
 
 
 def _bare_echo(port_queue, n, cpu, poll):
-    if cpu is not None:
-        os.sched_setaffinity(0, {cpu})
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 0))
-    port_queue.put(sock.getsockname()[1])
-    recvfrom = _receiver(sock, poll)
+    sock, recvfrom = _echo_socket(port_queue, cpu, poll)
     for _ in range(n):
         data, addr = recvfrom(4096)
         sock.sendto(data[:40], addr)
 
 
-def bare_round_trip_us(n: int = 20000, cpu: int | None = None, peer_cpu: int | None = None,
-                       poll: bool = False) -> float:
-    """Microseconds per UDP round trip with no MAVLink at all (330 bytes out, 40 back): the hand-over alone."""
+@contextlib.contextmanager
+def _against(echo, n, cpu, peer_cpu, poll):
+    """An echo process (`echo`, on peer_cpu) and this process on `cpu` for the block: yields (socket, its
+    receive function, the echo's address); affinity restored and the echo joined afterwards."""
     q = mp.Queue()
-    peer = mp.Process(target=_bare_echo, args=(q, n, peer_cpu, poll), daemon=True)
+    peer = mp.Process(target=echo, args=(q, n, peer_cpu, poll), daemon=True)
     peer.start()
     port = q.get()
     old = os.sched_getaffinity(0)
     if cpu is not None:
         os.sched_setaffinity(0, {cpu})
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    recvfrom = _receiver(sock, poll)
-    data, addr = bytes(330), ("127.0.0.1", port)
-    t0 = time.perf_counter()
-    for _ in range(n):
-        sock.sendto(data, addr)
-        recvfrom(4096)
-    us = 1e6 * (time.perf_counter() - t0) / n
-    os.sched_setaffinity(0, old)
-    peer.join(timeout=5)
-    return us
+    try:
+        yield sock, _receiver(sock, poll), ("127.0.0.1", port)
+    finally:
+        os.sched_setaffinity(0, old)
+        peer.join(timeout=5)
+        sock.close()
+
+
+def bare_round_trip_us(n: int = 20000, cpu: int | None = None, peer_cpu: int | None = None,
+                       poll: bool = False) -> float:
+    """Microseconds per UDP round trip with no MAVLink at all (330 bytes out, 40 back): the hand-over alone."""
+    with _against(_bare_echo, n, cpu, peer_cpu, poll) as (sock, recvfrom, addr):
+        data = bytes(330)
+        t0 = time.perf_counter()
+        for _ in range(n):
+            sock.sendto(data, addr)
+            recvfrom(4096)
+        return 1e6 * (time.perf_counter() - t0) / n
 
 
 def ping_pong(n: int = 20000, cpu: int | None = None, peer_cpu: int | None = None, poll: bool = False) -> float:
     """Round trips per second between two processes with pymavlink on both ends: this one on `cpu`, the echo on
     `peer_cpu` (None: the scheduler's choice); `poll`: both poll their socket instead of sleeping in recv."""
-    q = mp.Queue()
-    peer = mp.Process(target=_echo, args=(q, n, peer_cpu, poll), daemon=True)
-    peer.start()
-    port = q.get()
-    old = os.sched_getaffinity(0)
-    if cpu is not None:
-        os.sched_setaffinity(0, {cpu})
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    recvfrom = _receiver(sock, poll)
-    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    nan = float("nan")
-    t0 = time.perf_counter()
-    for i in range(n):
-        imu = mavlink.MAVLink_highres_imu_message(i, 0, 0, -9.81, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 63, 0)
-        odo = mavlink.MAVLink_odometry_message(i, 1, 1, 0, 0, -2, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, [nan] * 21,
-                                               [nan] * 21, 0, 0, 0)
-        sock.sendto(imu.pack(mav) + odo.pack(mav), ("127.0.0.1", port))
-        while True:
-            data, _ = recvfrom(4096)
-            if any(m.get_msgId() == mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET
-                   for m in mav.parse_buffer(data) or []):
-                break
-    rate = n / (time.perf_counter() - t0)
-    os.sched_setaffinity(0, old)
-    peer.join(timeout=5)
-    return rate
+    with _against(_echo, n, cpu, peer_cpu, poll) as (sock, recvfrom, addr):
+        mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+        nan = float("nan")
+        t0 = time.perf_counter()
+        for i in range(n):
+            imu = mavlink.MAVLink_highres_imu_message(i, 0, 0, -9.81, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 63, 0)
+            odo = mavlink.MAVLink_odometry_message(i, 1, 1, 0, 0, -2, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, [nan] * 21,
+                                                   [nan] * 21, 0, 0, 0)
+            sock.sendto(imu.pack(mav) + odo.pack(mav), addr)
+            while True:
+                data, _ = recvfrom(4096)
+                if any(m.get_msgId() == mavlink.MAVLINK_MSG_ID_SET_ACTUATOR_CONTROL_TARGET
+                       for m in mav.parse_buffer(data) or []):
+                    break
+        return n / (time.perf_counter() - t0)
 
 
 def main():
