@@ -92,20 +92,10 @@ def default_log_dir() -> Path:
     return path
 
 
-def vehicle_path(config_path: str | None, name: str):
-    """The config's `vehicle` key: 'default' (packaged) or a file, relative to the config file's folder."""
-    if name == "default":
-        return "default"
-    p = Path(name)
-    if not p.is_absolute() and config_path is not None:
-        p = Path(config_path).parent / p
-    return p
-
-
 def setup(args):
     """Everything that can fail because of the user's input, before the loop starts."""
     cfg = load_controller_config(args.config)
-    vehicle = load_vehicle_model(vehicle_path(args.config, cfg.vehicle))
+    vehicle = load_vehicle_model(cfg.vehicle)
     kind = args.controller or cfg.controller
     centres = load_centres(args.centres) if args.centres else None
     if kind == "SF-iDOBC" and centres is None:

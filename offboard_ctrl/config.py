@@ -1,58 +1,19 @@
-"""Typed controller configuration (`controller.yaml`) and the vehicle file as the controller reads it.
+"""Typed controller configuration (`controller.yaml`), read once by the shared strict loader.
 
-The vehicle file has the same schema as the plant's (the two packages do not import each other; a test
-checks the packaged copies are identical). Defaults ship as package data; a user's file replaces one whole.
+The default ships as package data; a user's file replaces it whole. Its `vehicle:` key names the shared
+vehicle file (vehicle_interface.vehicle), resolved by the one path rule relative to the file naming it.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Literal
 
-from .yamlconfig import ConfigError, build, load_yaml
+from vehicle_interface.vehicle import VehicleParams, load_vehicle, packaged_vehicle_path
+from vehicle_interface.yamlconfig import ConfigError, build, load_yaml, resolve_named_file
 
 CONTROLLERS = ("SF", "SF-DOBC", "SF-iDOBC")
-
-
-@dataclass(frozen=True)
-class Inertia:
-    x: float
-    y: float
-    z: float
-
-
-@dataclass(frozen=True)
-class TorqueLimits:
-    roll: float
-    pitch: float
-    yaw: float
-
-
-@dataclass(frozen=True)
-class Rotors:
-    """The vehicle file's optional `rotors:` section (the plant's rigid_body fidelity). The controller, designed
-    on the paper's model, parses it (the schema is strict and shared) and does not use it."""
-    arm_length_m: float
-    max_rotor_thrust_n: float
-    torque_to_thrust_m: float
-    motor_time_constant_s: float
-    body_drag_n_s_m: tuple[float, ...]
-
-
-@dataclass(frozen=True)
-class VehicleModel:
-    name: str
-    mass_kg: float
-    inertia_kg_m2: Inertia
-    gravity_m_s2: float
-    max_thrust_n: float
-    max_torque_nm: TorqueLimits
-    rotors: Rotors | None = None      # parsed and ignored
-
-    def validate(self):
-        if self.mass_kg <= 0 or min(self.inertia_kg_m2.x, self.inertia_kg_m2.y, self.inertia_kg_m2.z) <= 0:
-            raise ValueError("mass and inertia must be positive")
 
 
 @dataclass(frozen=True)
@@ -133,7 +94,7 @@ class GuardConfig:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    vehicle: str
+    vehicle: str                      # "default" (the packaged file) or a vehicle YAML, relative to this file
     controller: Literal["SF", "SF-DOBC", "SF-iDOBC"]
     gains: Gains
     observer: ObserverConfig
@@ -145,14 +106,18 @@ def default_path(name: str) -> Path:
     return Path(str(resources.files("offboard_ctrl") / "data" / name))
 
 
-def load_vehicle_model(path: str | Path = "default") -> VehicleModel:
-    path = default_path("vehicle.yaml") if str(path) == "default" else Path(path)
-    return build(VehicleModel, load_yaml(path), str(path))
+# The controller reads the same vehicle file as the plant, through the same loader.
+VehicleModel = VehicleParams
+load_vehicle_model = load_vehicle
 
 
 def load_controller_config(path: str | Path | None = None) -> ControllerConfig:
-    path = default_path("controller.yaml") if path is None else Path(path)
-    return build(ControllerConfig, load_yaml(path), str(path))
+    """The controller config of `path` (None: the packaged default), its `vehicle` resolved like the plant's."""
+    source = default_path("controller.yaml") if path is None else Path(path)
+    cfg = build(ControllerConfig, load_yaml(source), str(source))
+    if cfg.vehicle != "default":
+        cfg = replace(cfg, vehicle=str(resolve_named_file(cfg.vehicle, path, packaged_vehicle_path())))
+    return cfg
 
 
 __all__ = ["CONTROLLERS", "ConfigError", "ControllerConfig", "VehicleModel", "load_controller_config",

@@ -20,7 +20,7 @@ import numpy as np
 
 from . import wind as dryden
 from .config import PlantConfig
-from .dynamics import VehicleParams
+from vehicle_interface.vehicle import VehicleParams
 from .plant import dryden_params_for, matched_input_disturbance, ned_to_zup
 
 

@@ -7,7 +7,7 @@
     sitl-plant wind --altitude-m H --w20-kt W --airspeed-m-s V --dt S --seconds T --seed N --out FILE.csv
 
 Without --config the packaged default (sitl_plant/data/plant.yaml) is used; flags override its values. A relative
-`vehicle:` path in a config file is read relative to that file's folder (then the working directory).
+`vehicle:` path in a config file is read relative to that file's folder (vehicle_interface.yamlconfig).
 Exit codes: 0 done (duration reached, or stopped by SIGINT/SIGTERM), 2 bad config / arguments / port in use,
 3 lockstep gave up waiting for the controller. The log paths are printed on stdout at exit.
 """
@@ -178,18 +178,7 @@ def build_config(args) -> tuple:
         parse_address(cfg.mavlink.gcs_address)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    return cfg, load_vehicle(_vehicle_path(cfg, args.config))
-
-
-def _vehicle_path(cfg: PlantConfig, config_path):
-    if cfg.vehicle == "default":
-        return "default"
-    p = Path(cfg.vehicle).expanduser()
-    if not p.is_absolute() and config_path:
-        beside = Path(config_path).parent / p
-        if beside.exists() or not p.exists():
-            return beside
-    return p
+    return cfg, load_vehicle(cfg.vehicle)
 
 
 def default_log_dir() -> Path:

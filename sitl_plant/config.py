@@ -1,6 +1,7 @@
-"""Typed plant configuration (`plant.yaml`) and the vehicle description file (`vehicle.yaml`).
+"""Typed plant configuration (`plant.yaml`), read once by the shared strict loader.
 
-Defaults ship as package data (sitl_plant/data/*.yaml); a user's own file replaces a default file whole.
+The default ships as package data (sitl_plant/data/plant.yaml); a user's own file replaces it whole. Its
+`vehicle:` key names the shared vehicle file (vehicle_interface.vehicle), resolved by the one path rule.
 """
 from __future__ import annotations
 
@@ -9,8 +10,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Literal
 
-from .dynamics import VehicleParams
-from .yamlconfig import ConfigError, build, load_yaml
+from vehicle_interface.vehicle import load_vehicle, packaged_vehicle_path
+from vehicle_interface.yamlconfig import ConfigError, build, load_yaml, resolve_named_file
 
 __all__ = ["ConfigError", "PlantConfig", "WindConfig", "ImuConfig", "MavlinkConfig", "ClockConfig",
            "load_plant_config", "load_vehicle", "default_path"]
@@ -93,7 +94,7 @@ class ClockConfig:
 
 @dataclass(frozen=True)
 class PlantConfig:
-    vehicle: str                        # "default" (the packaged file) or a path to a vehicle YAML
+    vehicle: str                        # "default" (the packaged file) or a vehicle YAML, relative to this file
     fidelity: Literal["paper", "rigid_body"]   # paper: Eqs. (1)-(7); rigid_body: sitl_plant.rigid_body
     physics_rate_hz: float
     frame_rate_hz: float                # telemetry frames (ODOMETRY + HIGHRES_IMU) = control rate
@@ -127,11 +128,11 @@ def default_path(name: str) -> Path:
     return Path(str(resources.files("sitl_plant") / "data" / name))
 
 
-def load_vehicle(path: str | Path = "default") -> VehicleParams:
-    path = default_path("vehicle.yaml") if str(path) == "default" else Path(path)
-    return build(VehicleParams, load_yaml(path), str(path))
-
-
 def load_plant_config(path: str | Path | None = None) -> PlantConfig:
-    path = default_path("plant.yaml") if path is None else Path(path)
-    return build(PlantConfig, load_yaml(path), str(path))
+    """The plant config of `path` (None: the packaged default), its `vehicle` resolved to a usable path
+    (resolve_named_file), so that every reader of the config loads the same vehicle file."""
+    source = default_path("plant.yaml") if path is None else Path(path)
+    cfg = build(PlantConfig, load_yaml(source), str(source))
+    if cfg.vehicle != "default":
+        cfg = replace(cfg, vehicle=str(resolve_named_file(cfg.vehicle, path, packaged_vehicle_path())))
+    return cfg

@@ -21,76 +21,13 @@ arrays of one shape (a batch of vehicles): the code uses only arithmetic and the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 
+from vehicle_interface.vehicle import VehicleParams
+
 STATE_NAMES = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "phi_rad", "theta_rad", "psi_rad",
                "dphi_rad_s", "dtheta_rad_s", "dpsi_rad_s")
-
-
-@dataclass(frozen=True)
-class InertiaKgM2:
-    x: float
-    y: float
-    z: float
-
-    def validate(self):
-        if min(self.x, self.y, self.z) <= 0:
-            raise ValueError("inertia must be positive")
-
-
-@dataclass(frozen=True)
-class TorqueLimitsNm:
-    roll: float
-    pitch: float
-    yaw: float
-
-    def validate(self):
-        if min(self.roll, self.pitch, self.yaw) <= 0:
-            raise ValueError("torque limits must be positive")
-
-
-@dataclass(frozen=True)
-class RotorParams:
-    """The optional `rotors:` section of the vehicle file: what the `rigid_body` fidelity needs (see
-    sitl_plant.rigid_body). Four rotors in X configuration at +-45 degrees from body forward, each giving a
-    thrust T_i in [0, max_rotor_thrust_n] along body up and a drag torque c_q T_i about it (c_q =
-    torque_to_thrust_m = k_m / k_f); the rotor thrust follows its command with a first-order lag
-    (motor_time_constant_s); linear drag F = -D (v - v_wind) with D diagonal in the body frame."""
-    arm_length_m: float                       # centre to rotor axis
-    max_rotor_thrust_n: float
-    torque_to_thrust_m: float                 # c_q = k_m / k_f: yaw drag torque per newton of rotor thrust
-    motor_time_constant_s: float              # first-order lag on each rotor's thrust
-    body_drag_n_s_m: tuple[float, ...]        # diagonal of D, body forward, left, up (N per m/s)
-
-    def validate(self):
-        if min(self.arm_length_m, self.max_rotor_thrust_n, self.torque_to_thrust_m,
-               self.motor_time_constant_s) <= 0:
-            raise ValueError("rotors: arm_length_m, max_rotor_thrust_n, torque_to_thrust_m and "
-                             "motor_time_constant_s must be positive")
-        if len(self.body_drag_n_s_m) != 3 or min(self.body_drag_n_s_m) < 0:
-            raise ValueError("rotors: body_drag_n_s_m needs 3 numbers >= 0")
-
-
-@dataclass(frozen=True)
-class VehicleParams:
-    """The vehicle description file shared by plant and controller (mass, inertia, actuator limits)."""
-    name: str
-    mass_kg: float
-    inertia_kg_m2: InertiaKgM2
-    gravity_m_s2: float
-    max_thrust_n: float
-    max_torque_nm: TorqueLimitsNm
-    rotors: RotorParams | None = None         # only the rigid_body fidelity reads it
-
-    def validate(self):
-        if self.mass_kg <= 0 or self.gravity_m_s2 <= 0:
-            raise ValueError("mass_kg and gravity_m_s2 must be positive")
-        if self.max_thrust_n <= self.mass_kg * self.gravity_m_s2:
-            raise ValueError("max_thrust_n must exceed the weight m g, or the vehicle cannot hover")
-        if self.rotors is not None and 4.0 * self.rotors.max_rotor_thrust_n <= self.mass_kg * self.gravity_m_s2:
-            raise ValueError("rotors: 4 max_rotor_thrust_n must exceed the weight m g, or the vehicle cannot hover")
 
 
 def ns(sample):
@@ -230,15 +167,6 @@ def specific_force_body(state, accel_world, m=math):
     bz = (cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi, cphi * cth)
     return (bx[0] * ax + bx[1] * ay + bx[2] * az, by[0] * ax + by[1] * ay + by[2] * az,
             bz[0] * ax + bz[1] * ay + bz[2] * az)
-
-
-def quaternion_from_euler(roll, pitch, yaw):
-    """q_wxyz of R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-    return (cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-            cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy)
 
 
 def hover_state(pos_m, psi_rad=0.0):

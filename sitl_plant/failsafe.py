@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .dynamics import VehicleParams
+from vehicle_interface.vehicle import VehicleParams
 
 
 @dataclass(frozen=True)

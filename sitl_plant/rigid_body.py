@@ -36,7 +36,10 @@ from __future__ import annotations
 
 import math
 
-from .dynamics import RotorParams, VehicleParams, body_rates_from_euler_rates, quaternion_from_euler
+from vehicle_interface.frames import euler_from_unit_quaternion, quaternion_from_euler
+from vehicle_interface.vehicle import RotorParams, VehicleParams
+
+from .dynamics import body_rates_from_euler_rates
 
 STATE_NAMES = ("x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s", "qw", "qx", "qy", "qz",
                "p_rad_s", "q_rad_s", "r_rad_s", "thrust0_n", "thrust1_n", "thrust2_n", "thrust3_n")
@@ -192,16 +195,6 @@ def rotation_matrix(q_wxyz):
             (2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)))
 
 
-def euler_from_quaternion(q_wxyz):
-    """(phi, theta, psi), Z-Y-X, psi in (-pi, pi]."""
-    w, x, y, z = q_wxyz
-    phi = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    st = 2.0 * (w * y - z * x)
-    theta = math.asin(1.0 if st > 1.0 else -1.0 if st < -1.0 else st)
-    psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return phi, theta, psi
-
-
 def euler_rates_from_body_rates(phi, theta, p, q, r):
     """eta' = W(eta)^-1 omega (inverse of dynamics.body_rates_from_euler_rates; singular at theta = +-90 deg)."""
     sphi, cphi = math.sin(phi), math.cos(phi)
@@ -213,7 +206,7 @@ def euler_rates_from_body_rates(phi, theta, p, q, r):
 def paper_state(s, psi_previous: float | None = None):
     """The paper model's 12-state view [x, y, z, vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi] of a
     17-state; psi unwrapped to the branch nearest `psi_previous` (continuous yaw, as the paper model's)."""
-    phi, theta, psi = euler_from_quaternion(s[6:10])
+    phi, theta, psi = euler_from_unit_quaternion(s[6:10])
     if psi_previous is not None:
         psi = psi_previous + math.remainder(psi - psi_previous, 2.0 * math.pi)
     dphi, dtheta, dpsi = euler_rates_from_body_rates(phi, theta, s[10], s[11], s[12])

@@ -8,7 +8,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .dynamics import quaternion_from_euler
+from vehicle_interface.frames import quaternion_from_euler
+
 from .plant import SensorFrame
 
 

@@ -1,12 +1,11 @@
 """Configuration: read once into typed objects; unknown or missing keys name the key and the file."""
-import filecmp
-
 import pytest
 import yaml
 
 from offboard_ctrl.config import default_path as ctrl_default
-from offboard_ctrl.config import load_controller_config
+from offboard_ctrl.config import load_controller_config, load_vehicle_model
 from sitl_plant.config import ConfigError, default_path, load_plant_config, load_vehicle
+from vehicle_interface.vehicle import packaged_vehicle_path
 
 
 def _write(tmp_path, data, name="plant.yaml"):
@@ -25,8 +24,38 @@ def test_defaults_load_and_carry_the_papers_numbers():
     assert (c.gains.g_xyz, c.gains.g_psi, c.observer.l_d_xyz, c.rbf.lambda_xyz, c.rbf.neurons) == (16, 1, 10, 1000, 5)
 
 
-def test_both_packages_ship_the_same_vehicle_file():
-    assert filecmp.cmp(default_path("vehicle.yaml"), ctrl_default("vehicle.yaml"), shallow=False)
+def test_one_packaged_vehicle_file_read_by_both_sides():
+    assert not (default_path("vehicle.yaml")).exists() and not ctrl_default("vehicle.yaml").exists()
+    assert load_plant_config().vehicle == load_controller_config().vehicle == "default"
+    assert load_vehicle("default") == load_vehicle_model("default") == load_vehicle(packaged_vehicle_path())
+
+
+@pytest.mark.parametrize("loader, template", [(load_plant_config, "plant.yaml"),
+                                              (load_controller_config, "controller.yaml")])
+def test_a_relative_vehicle_path_is_read_beside_the_file_that_names_it(tmp_path, monkeypatch, loader, template):
+    """The one path rule: a plant.yaml or controller.yaml naming `vehicle: my_vehicle.yaml` loads the file beside
+    it whatever the working directory (the bug it fixes: `fly --plant-config` trained k-means on another file)."""
+    folder = tmp_path / "configs"
+    folder.mkdir()
+    vehicle = yaml.safe_load(packaged_vehicle_path().read_text())
+    vehicle["mass_kg"] = 0.7
+    (folder / "my_vehicle.yaml").write_text(yaml.safe_dump(vehicle))
+    src = default_path(template) if template == "plant.yaml" else ctrl_default(template)
+    data = yaml.safe_load(src.read_text())
+    data["vehicle"] = "my_vehicle.yaml"
+    cfg_path = _write(folder, data, template)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    cfg = loader(str(cfg_path))
+    assert load_vehicle(cfg.vehicle).mass_kg == 0.7
+    monkeypatch.chdir(tmp_path)
+    cfg = loader("configs/" + template)                      # a relative config path too
+    assert load_vehicle(cfg.vehicle).mass_kg == 0.7
+    data["vehicle"] = "missing.yaml"
+    _write(folder, data, template)
+    with pytest.raises(ConfigError, match="missing.yaml: cannot read"):
+        load_vehicle(loader(str(cfg_path)).vehicle)
 
 
 def test_missing_key_names_key_and_file(tmp_path):

@@ -4,9 +4,10 @@ import math
 import numpy as np
 
 from mission.inprocess import wire_measurement
-from offboard_ctrl.measurement import Measurement, euler_from_quaternion, to_paper_frame
+from offboard_ctrl.measurement import Measurement, to_paper_frame
 from sitl_plant.plant import SensorFrame
-from sitl_plant.telemetry import fields_from_sensors, quaternion_from_euler
+from sitl_plant.telemetry import fields_from_sensors
+from vehicle_interface.frames import euler_from_quaternion, quaternion_from_euler
 
 
 def test_round_trip_through_the_wire_frames():

@@ -1,4 +1,5 @@
-"""Imports stay acyclic (DESIGN section 1): offboard_ctrl and sitl_plant import neither each other nor mission.
+"""Imports stay acyclic (DESIGN section 1): offboard_ctrl and sitl_plant import neither each other nor mission;
+vehicle_interface (what both share) imports none of the three.
 
 offboard_ctrl will be pointed at real PX4/ArduPilot vehicles, so it must run without the plant; the plant
 must not know the controller. Checked statically (every module's AST, including imports inside functions)
@@ -15,7 +16,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-FORBIDDEN = {"offboard_ctrl": {"sitl_plant", "mission"}, "sitl_plant": {"offboard_ctrl", "mission"}}
+FORBIDDEN = {"offboard_ctrl": {"sitl_plant", "mission"}, "sitl_plant": {"offboard_ctrl", "mission"},
+             "vehicle_interface": {"sitl_plant", "offboard_ctrl", "mission"}}
 
 
 def imported_top_level_names(source: str, depth: int = 0, filename: str = "<module>"):
@@ -63,9 +65,14 @@ def test_checker_catches_forbidden_imports():
     assert {n for _, n in imported_top_level_names("from . import codec\nfrom .links import X\n")} == set()
 
 
-def test_controller_process_loads_no_plant_or_mission_module():
-    code = ("import sys, offboard_ctrl.process, offboard_ctrl.cli\n"
-            "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('sitl_plant', 'mission'))\n"
+@pytest.mark.parametrize("modules, forbidden", [
+    ("offboard_ctrl.process, offboard_ctrl.cli", ("sitl_plant", "mission")),
+    ("sitl_plant.process, sitl_plant.cli", ("offboard_ctrl", "mission")),
+    ("vehicle_interface.frames, vehicle_interface.vehicle, vehicle_interface.yamlconfig",
+     ("sitl_plant", "offboard_ctrl", "mission"))])
+def test_a_process_loads_no_module_of_the_other_side(modules, forbidden):
+    code = (f"import sys, {modules}\n"
+            f"bad = sorted(m for m in sys.modules if m.split('.')[0] in {forbidden!r})\n"
             "print(','.join(bad))\n")
     env = dict(os.environ)
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")

@@ -14,6 +14,7 @@ import yaml
 from mavpeer import REPO, MavPeer, f32, free_udp_port, plant_command, stop_process
 from sitl_plant.cli import WIND_COLUMNS, default_drag_n_s_m, sample_wind
 from sitl_plant.config import default_path
+from vehicle_interface.vehicle import packaged_vehicle_path
 from sitl_plant.groundtruth import COLUMNS
 from sitl_plant import wind as dryden
 
@@ -92,7 +93,7 @@ def test_bad_flags_exit_2(tmp_path):
 
 def test_default_log_dir_start_pose_and_a_vehicle_beside_the_config(tmp_path):
     """Default ./runs/plant-<UTC>, --start-ned with negatives, --start-yaw-deg, vehicle path relative to config."""
-    vehicle = yaml.safe_load(default_path("vehicle.yaml").read_text())
+    vehicle = yaml.safe_load(packaged_vehicle_path().read_text())
     vehicle["mass_kg"], vehicle["max_thrust_n"] = 0.8, 20.0
     (tmp_path / "heavy.yaml").write_text(yaml.safe_dump(vehicle))
     cfg = yaml.safe_load(default_path("plant.yaml").read_text())

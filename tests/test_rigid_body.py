@@ -12,10 +12,13 @@ from mission.metrics import iae_per_axis
 from offboard_ctrl.config import load_controller_config, load_vehicle_model
 from offboard_ctrl.waypoints import load_mission
 from sitl_plant.config import ConfigError, default_path, load_plant_config, load_vehicle
-from sitl_plant.dynamics import InertiaKgM2, body_rates_from_euler_rates, hover_state
+from sitl_plant.dynamics import body_rates_from_euler_rates, hover_state
+from vehicle_interface.vehicle import InertiaKgM2
 from sitl_plant.groundtruth import COLUMNS, groundtruth_row
 from sitl_plant.plant import PlantSim
-from sitl_plant.rigid_body import RigidBody, euler_from_quaternion, quaternion_from_euler, rotation_matrix
+from sitl_plant.rigid_body import RigidBody, rotation_matrix
+from vehicle_interface.frames import euler_from_unit_quaternion as euler_from_quaternion
+from vehicle_interface.frames import quaternion_from_euler
 
 VEH = load_vehicle()
 PAPER = load_plant_config()

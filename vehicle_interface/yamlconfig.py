@@ -2,9 +2,9 @@
 
 Contract: every key of the dataclass must be present unless it has a default; any key the dataclass does not
 declare is an error; every error names the key path and the file. Supported field types: bool, int, float,
-str, typing.Literal choices, tuple[float, ...], nested dataclasses and `X | None`.
-
-(The same small module exists in offboard_ctrl: the two packages must not import each other, see README.)
+str, typing.Literal choices, tuple[float, ...], nested dataclasses and `X | None`. A file named inside a
+config file (`vehicle: my_vehicle.yaml`) is resolved by `resolve_named_file`: relative to the folder of the
+file that names it, whatever the working directory.
 """
 from __future__ import annotations
 
@@ -35,6 +35,18 @@ def load_yaml(path: str | Path) -> dict:
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping at top level")
     return data
+
+
+def resolve_named_file(name: str, naming_file: str | Path | None, packaged: Path) -> Path:
+    """The one path rule for a file named inside a config: 'default' -> `packaged`; an absolute path (after ~
+    expansion) as it is; a relative one against the folder of `naming_file` (the working directory when the
+    naming config is itself a packaged default, i.e. `naming_file` is None)."""
+    if name == "default":
+        return packaged
+    path = Path(name).expanduser()
+    if path.is_absolute() or naming_file is None:
+        return path
+    return Path(naming_file).parent / path
 
 
 def build(cls, data, source: str, key_path: str = ""):
