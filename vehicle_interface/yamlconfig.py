@@ -86,9 +86,7 @@ def _convert(tp, value, source, key_path):
     where = f"{source}: {key_path}"
     if origin in (typing.Union, types.UnionType):
         args = [a for a in typing.get_args(tp) if a is not type(None)]
-        if value is None:
-            return None
-        return _convert(args[0], value, source, key_path)
+        return None if value is None else _convert(args[0], value, source, key_path)
     if dataclasses.is_dataclass(tp):
         return build(tp, value, source, key_path)
     if origin is typing.Literal:
@@ -101,20 +99,22 @@ def _convert(tp, value, source, key_path):
             raise ConfigError(f"{where}: expected a list, got {value!r}")
         item = typing.get_args(tp)[0]
         return tuple(_convert(item, v, source, f"{key_path}[{i}]") for i, v in enumerate(value))
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{where}: expected true or false, got {value!r}")
-        return value
-    if tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{where}: expected an integer, got {value!r}")
-        return value
-    if tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
-        return float(value)
-    if tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{where}: expected a string, got {value!r}")
-        return value
-    raise TypeError(f"unsupported config field type {tp!r} at {key_path}")
+    if tp not in _SCALARS:
+        raise TypeError(f"unsupported config field type {tp!r} at {key_path}")
+    accepts, expected = _SCALARS[tp]
+    if not accepts(value):
+        raise ConfigError(f"{where}: expected {expected}, got {value!r}")
+    return float(value) if tp is float else value
+
+
+def _is_number(value) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, float)) and math.isfinite(value)
+
+
+# scalar field type -> (does a YAML value fit it, what the error says was expected)
+_SCALARS = {
+    bool: (lambda v: isinstance(v, bool), "true or false"),
+    int: (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer"),
+    float: (_is_number, "a finite number"),
+    str: (lambda v: isinstance(v, str), "a string"),
+}
