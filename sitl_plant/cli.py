@@ -23,7 +23,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from .config import ConfigError, PlantConfig, WindConfig, load_plant_config, load_vehicle
+from .config import ConfigError, WindConfig, load_plant_config, load_vehicle
 
 EXIT_USAGE = 2
 

@@ -1,6 +1,5 @@
 """End-to-end: the real sitl-plant and offboard-ctrl processes on loopback, started by `sitl-mission fly`."""
 import json
-import math
 import os
 import subprocess
 import sys

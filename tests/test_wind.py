@@ -26,7 +26,6 @@ import scipy.integrate
 import scipy.linalg
 import scipy.signal
 
-from sitl_plant import wind
 from sitl_plant.wind import (
     FOOT_M,
     KNOT_M_S,
