@@ -30,6 +30,7 @@ from offboard_ctrl.controllers import FeedbackLinearizingController, Reference
 from sitl_plant.config import load_plant_config, load_vehicle
 from sitl_plant.plant import PlantSim
 from sitl_plant.telemetry import fields_from_sensors
+from vehicle_interface.actuators import ActuatorSetpoint
 
 LAWS = ("paper", "sigma", "emod", "projection", "deadzone")
 CASES = (("hover", None), ("hover", 300.0), ("square", None))
@@ -90,7 +91,7 @@ def cmd_yaw(args):
         meas = wire_measurement(fields_from_sensors(plant.sensors()))
         sp = ctrl.step(meas, Reference(*plan.reference_at(plant.time_s)))
         c = normalized_controls(sp.thrust_n, sp.torque_nm, cveh)
-        plant.apply_setpoint(c[3], c[:3])
+        plant.apply_setpoint(ActuatorSetpoint.from_controls(c))
         logs.append(groundtruth_row(plant))
         ch = ctrl.channels["psi"]
         s = rbf.activation(ch.e, cen.centres["psi"], cen.widths["psi"], cfg.rbf.activation)

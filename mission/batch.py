@@ -27,6 +27,7 @@ from offboard_ctrl.waypoints import MissionPlan
 from sitl_plant.batch import PlantBatch, WindBatch, telemetry_fields, unsupported_reason
 from sitl_plant.config import PlantConfig, WindConfig
 from sitl_plant.dynamics import VehicleParams
+from vehicle_interface.actuators import ActuatorSetpoint
 
 from .inprocess import centres_from_errors as inprocess_centres
 from .inprocess import start_state, training_seed
@@ -111,7 +112,7 @@ def fly_batch(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: Controll
         meas = _f32(telemetry_fields(plant.sensors()))
         thrust, torque = ctrl.step(meas, refs[k])
         controls = _f32(normalized_controls(thrust, torque, ctrl_vehicle))
-        plant.apply_setpoint(controls[3], controls[0:3])
+        plant.apply_setpoint(ActuatorSetpoint.from_controls(controls))
         if record_errors:
             err_xyz[k] = ctrl.e if all_rec else ctrl.e[:, :, rec]
             err_psi[k] = ctrl.e_psi if all_rec else ctrl.e_psi[:, rec]

@@ -22,6 +22,7 @@ from sitl_plant.dynamics import VehicleParams, hover_state
 from sitl_plant.groundtruth import COLUMNS, groundtruth_row
 from sitl_plant.plant import PlantSim
 from sitl_plant.telemetry import TelemetryFields, fields_from_sensors
+from vehicle_interface.actuators import ActuatorSetpoint
 
 def f32(values):
     """Round to float32 and back, as packing into a MAVLink float field does."""
@@ -83,7 +84,7 @@ def fly(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: ControllerConf
         guarded += sp.guarded
         # the float32 controls 0-3 (roll, pitch, yaw, thrust), all the plant reads of the eight on the wire
         controls = _F32_4.unpack(_F32_4.pack(*normalized_controls(sp.thrust_n, sp.torque_nm, ctrl_vehicle)[:4]))
-        plant.apply_setpoint(controls[3], controls[0:3])
+        plant.apply_setpoint(ActuatorSetpoint.from_controls(controls))
         rows.append(groundtruth_row(plant))
         if record_errors:
             for ch, c in ctrl.channels.items():

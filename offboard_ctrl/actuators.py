@@ -1,23 +1,27 @@
 """Setpoint (thrust N, torques N m about body forward-left-up) -> SET_ACTUATOR_CONTROL_TARGET group 0 controls.
 
-controls[0:3] = roll, pitch, yaw torque about body FRD, normalised to -1..1 by the vehicle file's limits;
-controls[3] = thrust normalised to 0..1 by max_thrust_n; controls[4:8] = 0. Pure.
+The normalised vehicle_interface.actuators.ActuatorSetpoint: torques about body FRD / the vehicle file's
+limits, clipped to -1..1, thrust / max_thrust_n clipped to 0..1. Non-finite values are refused (a NaN must
+never reach the wire). Pure.
 """
 from __future__ import annotations
 
 import math
 
+from vehicle_interface.actuators import ActuatorSetpoint
+from vehicle_interface.frames import frd_from_flu
+
 from .config import VehicleModel
 
 
 def normalized_controls(thrust_n: float, torque_flu_nm, vehicle: VehicleModel):
-    """The 8 group-0 controls; non-finite inputs raise ValueError (a NaN must never reach the wire)."""
+    """The 8 group-0 controls (ActuatorSetpoint.controls layout); non-finite inputs raise ValueError."""
     lim = vehicle.max_torque_nm
-    vals = (torque_flu_nm[0] / lim.roll, -torque_flu_nm[1] / lim.pitch, -torque_flu_nm[2] / lim.yaw,
-            thrust_n / vehicle.max_thrust_n)
-    roll, pitch, yaw, thrust = vals
+    t = frd_from_flu(torque_flu_nm)
+    sp = ActuatorSetpoint(thrust_n / vehicle.max_thrust_n, (t[0] / lim.roll, t[1] / lim.pitch, t[2] / lim.yaw))
+    roll, pitch, yaw = sp.torque_frd_norm
     isfinite = math.isfinite
-    if not (isfinite(roll) and isfinite(pitch) and isfinite(yaw) and isfinite(thrust)):
-        raise ValueError(f"non-finite setpoint {vals}")
+    if not (isfinite(roll) and isfinite(pitch) and isfinite(yaw) and isfinite(sp.thrust_01)):
+        raise ValueError(f"non-finite setpoint {sp}")
     return (max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)), max(-1.0, min(1.0, yaw)),
-            max(0.0, min(1.0, thrust)), 0.0, 0.0, 0.0, 0.0)
+            max(0.0, min(1.0, sp.thrust_01)), 0.0, 0.0, 0.0, 0.0)

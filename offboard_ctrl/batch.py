@@ -19,6 +19,8 @@ import math
 
 import numpy as np
 
+from vehicle_interface.frames import frd_from_flu
+
 from . import rbf
 from .config import ControllerConfig, VehicleModel
 
@@ -373,8 +375,8 @@ def normalized_controls(thrust_n, torque_flu_nm, vehicle: VehicleModel) -> np.nd
     """actuators.normalized_controls per member: (4, B) = roll, pitch, yaw torque -1..1 (FRD), thrust 0..1.
     A non-finite setpoint raises ValueError naming the members (a NaN must never reach the plant)."""
     lim = vehicle.max_torque_nm
-    vals = np.array([torque_flu_nm[0] / lim.roll, -torque_flu_nm[1] / lim.pitch, -torque_flu_nm[2] / lim.yaw,
-                     thrust_n / vehicle.max_thrust_n])
+    t = frd_from_flu(torque_flu_nm)
+    vals = np.array([t[0] / lim.roll, t[1] / lim.pitch, t[2] / lim.yaw, thrust_n / vehicle.max_thrust_n])
     bad = ~np.isfinite(vals).all(axis=0)
     if bad.any():
         raise ValueError(f"non-finite setpoint for members {np.flatnonzero(bad).tolist()}")

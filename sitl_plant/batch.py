@@ -21,7 +21,11 @@ import numpy as np
 from . import wind as dryden
 from .config import PlantConfig
 from vehicle_interface.vehicle import VehicleParams
-from .plant import dryden_params_for, matched_input_disturbance, ned_to_zup
+from vehicle_interface.actuators import ActuatorSetpoint
+from vehicle_interface.frames import zup_from_ned
+
+from .models import matched_input_disturbance
+from .plant import dryden_params_for
 
 
 def unsupported_reason(cfg: PlantConfig) -> str | None:
@@ -53,12 +57,12 @@ class WindBatch:
             to_rad = math.radians(c.mean_from_deg + 180.0)
             u_dir = (math.cos(to_rad), math.sin(to_rad))
             dirs.append(u_dir)
-            mean.append(ned_to_zup((c.mean_speed_m_s * u_dir[0], c.mean_speed_m_s * u_dir[1], 0.0)))
+            mean.append(zup_from_ned((c.mean_speed_m_s * u_dir[0], c.mean_speed_m_s * u_dir[1], 0.0)))
         self._cu, self._su = np.array([d[0] for d in dirs]), np.array([d[1] for d in dirs])
         self._mean = np.array(mean, float).T
         self._drag = col(lambda c: c.drag_n_s_m)
-        self._const = col(lambda c: ned_to_zup(c.constant_force_ned_n))
-        self._sine = col(lambda c: ned_to_zup(c.sine_force_amplitude_ned_n))
+        self._const = col(lambda c: zup_from_ned(c.constant_force_ned_n))
+        self._sine = col(lambda c: zup_from_ned(c.sine_force_amplitude_ned_n))
         self._omega = np.array([2.0 * math.pi * c.sine_force_frequency_hz for c in cfgs])
         self._has_sine = bool(np.any(self._omega))
         params = [dryden_params_for(c, c.altitude_m if c.altitude_m is not None else altitude_m) for c in cfgs]
@@ -147,7 +151,7 @@ class WindBatch:
 class PlantBatch:
     """B vehicles of the paper model: state (12, B), inputs held over a frame, member b reads wind source src[b].
 
-    `apply_setpoint(thrust_01, torque_norm_frd)` takes arrays (B,) and (3, B) as PlantSim.apply_setpoint takes
+    `apply_setpoint(ActuatorSetpoint)` takes arrays (B,) and (3, B) as PlantSim.apply_setpoint takes
     floats; `step_frame()` integrates physics_steps_per_frame RK4 steps; `sensors()` returns the IMU frame as
     arrays (time_us, pos, vel, euler, omega_flu, specific_force_flu), as PlantSim.sensors does.
     """
@@ -187,8 +191,9 @@ class PlantBatch:
         f = self.wind.force_zup_n
         return f if self._identity_src else f[:, self.src]
 
-    def apply_setpoint(self, thrust_01, torque_norm_frd):
+    def apply_setpoint(self, sp: ActuatorSetpoint):
         """PlantSim.apply_setpoint for every member (always armed)."""
+        thrust_01, torque_norm_frd = sp
         p = self.p
         t = np.minimum(np.maximum(thrust_01, 0.0), 1.0)
         tq0 = np.minimum(np.maximum(torque_norm_frd[0], -1.0), 1.0)
@@ -284,8 +289,8 @@ class PlantBatch:
         sf = np.array([b[0] * ax + b[1] * ay + b[2] * az for b in (bx, by, bz)])
         if self._noisy or self._biased:
             imu = self.cfg.imu
-            ab = np.array(ned_to_zup(imu.accel_bias_frd_m_s2), float).reshape(3, 1)
-            gb = np.array(ned_to_zup(imu.gyro_bias_frd_rad_s), float).reshape(3, 1)
+            ab = np.array(zup_from_ned(imu.accel_bias_frd_m_s2), float).reshape(3, 1)
+            gb = np.array(zup_from_ned(imu.gyro_bias_frd_rad_s), float).reshape(3, 1)
             if self._noisy:
                 draws = np.array([r.standard_normal(6) for r in self._imu_rngs]).T     # (6, B): accel, gyro
                 na, ng = draws[:3] * imu.accel_noise_std_m_s2, draws[3:] * imu.gyro_noise_std_rad_s

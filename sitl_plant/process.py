@@ -60,6 +60,8 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from vehicle_interface.actuators import ActuatorSetpoint
+
 from . import codec as mc
 from .config import PlantConfig
 from .dynamics import VehicleParams, hover_state
@@ -245,7 +247,7 @@ class PlantProcess:
                     break
                 t = perf()
                 if controls is not _HELD:                            # step
-                    plant.apply_setpoint(controls[3], controls[0:3])
+                    plant.apply_setpoint(ActuatorSetpoint.from_controls(controls))
                 row = groundtruth_row(plant)
                 plant.step_frame()
                 self.step_wall_s += perf() - t
@@ -467,7 +469,7 @@ class PlantProcess:
             self.failsafe_active = False
             self._say(f"setpoints resumed at t={plant.time_s:.3f} s: leaving failsafe")
         if self._latest_dirty and self._latest is not None:
-            plant.apply_setpoint(self._latest[3], self._latest[0:3])
+            plant.apply_setpoint(ActuatorSetpoint.from_controls(self._latest))
             self._latest_dirty = False
 
     # -- datagrams in ----------------------------------------------------------------------------------------------
@@ -557,7 +559,7 @@ class PlantProcess:
         plant = self.plant
         plant.armed = armed
         if not armed:
-            plant.apply_setpoint(0.0, (0.0, 0.0, 0.0))     # disarmed: zero thrust and torques now
+            plant.apply_setpoint(ActuatorSetpoint(0.0, (0.0, 0.0, 0.0)))     # disarmed: zero thrust and torques now
         self._latest_dirty = True
 
     # -- datagrams out ---------------------------------------------------------------------------------------------

@@ -1,14 +1,15 @@
 """Paper frame (z-up, body forward-left-up) -> MAVLink-native NED / FRD fields. Pure; no pymavlink here.
 
-A rotation of 180 degrees about x maps one frame onto the other: y and z change sign, roll stays, pitch and
-yaw change sign. The offboard controller applies the inverse in offboard_ctrl.measurement.
+A rotation of 180 degrees about x maps one frame onto the other (vehicle_interface.frames): vectors keep x
+and flip y and z, the attitude quaternion keeps w and x, Euler angles keep roll and flip pitch and yaw (yaw
+then wrapped to (-pi, pi] for ATTITUDE). The offboard controller applies the inverse in
+offboard_ctrl.measurement.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
-from vehicle_interface.frames import quaternion_from_euler
+from vehicle_interface.frames import flip_euler, flip_quaternion, frd_from_flu, ned_from_zup, wrap_pi
 
 from .plant import SensorFrame
 
@@ -26,12 +27,7 @@ class TelemetryFields:
 
 
 def fields_from_sensors(frame: SensorFrame) -> TelemetryFields:
-    x, y, z = frame.pos_zup_m
-    vx, vy, vz = frame.vel_zup_m_s
-    phi, theta, psi = frame.euler_rad
-    p, q, r = frame.omega_flu_rad_s
-    fx, fy, fz = frame.specific_force_flu_m_s2
-    roll, pitch, yaw = phi, -theta, -psi
-    yaw = math.atan2(math.sin(yaw), math.cos(yaw))
-    return TelemetryFields(frame.time_us, (x, -y, -z), (vx, -vy, -vz), quaternion_from_euler(roll, pitch, yaw),
-                           (p, -q, -r), (fx, -fy, -fz), (roll, pitch, yaw))
+    roll, pitch, yaw = flip_euler(*frame.euler_rad)
+    return TelemetryFields(frame.time_us, ned_from_zup(frame.pos_zup_m), ned_from_zup(frame.vel_zup_m_s),
+                           flip_quaternion(frame.q_wxyz), frd_from_flu(frame.omega_flu_rad_s),
+                           frd_from_flu(frame.specific_force_flu_m_s2), (roll, pitch, wrap_pi(yaw)))

@@ -15,6 +15,7 @@ from offboard_ctrl import rbf
 from offboard_ctrl.config import ConfigError, default_path, load_controller_config, load_vehicle_model
 from offboard_ctrl.controllers import CHANNELS, FeedbackLinearizingController, RbfCentres
 from sitl_plant.config import load_plant_config, load_vehicle
+from vehicle_interface.actuators import ActuatorSetpoint
 
 PLANT = load_plant_config()
 VEH = load_vehicle()
@@ -269,7 +270,7 @@ def test_monitor_reports_lyapunov_function_with_theta_star_zero(light):
     for _ in range(int(3.0 * cfg.frame_rate_hz)):
         sp = ctrl.step(wire_measurement(fields_from_sensors(plant.sensors())), Reference(*plan.reference_at(0)))
         c = normalized_controls(sp.thrust_n, sp.torque_nm, CVEH)
-        plant.apply_setpoint(c[3], c[:3])
+        plant.apply_setpoint(ActuatorSetpoint.from_controls(c))
         plant.step_frame()
     mon = ctrl.monitor()
     for ch in CHANNELS:

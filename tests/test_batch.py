@@ -24,6 +24,7 @@ from offboard_ctrl.controllers import FeedbackLinearizingController, Reference
 from sitl_plant.batch import PlantBatch, WindBatch, telemetry_fields, unsupported_reason
 from sitl_plant.plant import PlantSim
 from sitl_plant.telemetry import fields_from_sensors
+from vehicle_interface.actuators import ActuatorSetpoint
 
 REL, ABS = 1e-6, 1e-9
 KINDS = ("SF", "SF-DOBC", "SF-iDOBC")
@@ -90,9 +91,9 @@ def test_plant_batch_matches_plantsim_with_imu_noise(configs):
                 np.testing.assert_allclose(got[:, j], want, rtol=1e-12, atol=1e-12)
         thrust = 0.4 + 0.05 * rng.standard_normal(2)
         torque = 0.02 * rng.standard_normal((3, 2))
-        pb.apply_setpoint(thrust, torque)
+        pb.apply_setpoint(ActuatorSetpoint(thrust, torque))
         for j, s in enumerate(sims):
-            s.apply_setpoint(float(thrust[j]), tuple(float(x) for x in torque[:, j]))
+            s.apply_setpoint(ActuatorSetpoint(float(thrust[j]), tuple(float(x) for x in torque[:, j])))
         pb.step_frame()
         for s in sims:
             s.step_frame()
@@ -105,8 +106,8 @@ def test_telemetry_fields_match_the_scalar_encoder(configs):
     sim = PlantSim(plant_cfg, vehicle, start, 1)
     wb = WindBatch([plant_cfg.wind], [1], start[2], 1e-3, 1000)
     pb = PlantBatch(plant_cfg, vehicle, start, wb, [0])
-    sim.apply_setpoint(0.45, (0.1, -0.05, 0.02))
-    pb.apply_setpoint(np.array([0.45]), np.array([[0.1], [-0.05], [0.02]]))
+    sim.apply_setpoint(ActuatorSetpoint(0.45, (0.1, -0.05, 0.02)))
+    pb.apply_setpoint(ActuatorSetpoint(np.array([0.45]), np.array([[0.1], [-0.05], [0.02]])))
     for _ in range(50):
         sim.step_frame()
         pb.step_frame()

@@ -14,6 +14,7 @@ from offboard_ctrl import rbf
 from offboard_ctrl.config import load_controller_config, load_vehicle_model
 from offboard_ctrl.controllers import CHANNELS, FeedbackLinearizingController, RbfCentres
 from sitl_plant.config import load_plant_config, load_vehicle
+from vehicle_interface.actuators import ActuatorSetpoint
 
 PLANT = load_plant_config()
 VEH = load_vehicle()
@@ -137,7 +138,7 @@ def test_observer_converges_to_a_constant_matched_disturbance():
     for _ in range(int(5 * cfg.frame_rate_hz)):
         sp = ctrl.step(wire_measurement(fields_from_sensors(plant.sensors())), Reference(*plan.reference_at(0)))
         c = normalized_controls(sp.thrust_n, sp.torque_nm, CVEH)
-        plant.apply_setpoint(c[3], c[:3])
+        plant.apply_setpoint(ActuatorSetpoint.from_controls(c))
         plant.step_frame()
     assert ctrl.channels["x"].d_hat == pytest.approx(0.3 / VEH.mass_kg, rel=0.01)
     assert abs(ctrl.channels["y"].d_hat) < 1e-3
@@ -257,3 +258,4 @@ def test_unrolled_reference_model_equals_the_matrix_exponential():
             vo = st.g * st.last_ref - np.dot(k, st.w_m)
             want = np.array(ad) @ np.array(st.w_m) + np.array(bd) * vo
             np.testing.assert_allclose(c._reference_model_step(st, dt), want, rtol=1e-13, atol=1e-15)
+

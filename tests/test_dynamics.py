@@ -7,7 +7,9 @@ import pytest
 from sitl_plant.config import load_plant_config, load_vehicle
 from sitl_plant.dynamics import (body_rates_from_euler_rates, derivative, hover_state, rk4_step,
                                  specific_force_body)
-from sitl_plant.plant import PlantSim, matched_input_disturbance
+from sitl_plant.models import matched_input_disturbance
+from sitl_plant.plant import PlantSim
+from vehicle_interface.actuators import ActuatorSetpoint
 
 VEH = load_vehicle()
 CFG = load_plant_config()
@@ -86,7 +88,7 @@ def test_matched_injection_solves_delta():
 def test_disarmed_means_zero_thrust_and_the_ground_stops_a_fall():
     sim = PlantSim(CFG, VEH, hover_state((0, 0, 0.05), 0.0), seed=1)
     sim.armed = False
-    sim.apply_setpoint(0.8, (0.0, 0.0, 0.0))
+    sim.apply_setpoint(ActuatorSetpoint(0.8, (0.0, 0.0, 0.0)))
     assert sim.u_applied[0] == 0.0
     for _ in range(500):
         sim.step_frame()
@@ -95,7 +97,7 @@ def test_disarmed_means_zero_thrust_and_the_ground_stops_a_fall():
 
 def test_setpoint_scaling_and_saturation_flag():
     sim = PlantSim(CFG, VEH, hover_state((0, 0, 2), 0.0), seed=1)
-    sim.apply_setpoint(0.5, (0.5, -0.5, 1.5))
+    sim.apply_setpoint(ActuatorSetpoint(0.5, (0.5, -0.5, 1.5)))
     assert sim.u_applied[0] == pytest.approx(0.5 * VEH.max_thrust_n)
     # FRD -> forward-left-up: pitch and yaw change sign; yaw clipped to 1
     assert sim.u_applied[1:] == pytest.approx((0.5 * VEH.max_torque_nm.roll, 0.5 * VEH.max_torque_nm.pitch,

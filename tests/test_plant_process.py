@@ -19,6 +19,7 @@ from sitl_plant.plant import PlantSim
 from sitl_plant.process import start_state
 from sitl_plant.telemetry import TelemetryFields, fields_from_sensors
 from sitl_plant.transport import parse_address
+from vehicle_interface.actuators import ActuatorSetpoint
 
 CFG = load_plant_config()
 VEHICLE = load_vehicle()
@@ -228,7 +229,7 @@ def test_lockstep_log_equals_the_in_process_loop(light_runs):
     for _ in range(int(round(0.5 * cfg.frame_rate_hz))):
         fields = fields_from_sensors(plant.sensors())
         c = [f32(x) for x in varying_controls(fields.time_usec)]
-        plant.apply_setpoint(c[3], c[0:3])
+        plant.apply_setpoint(ActuatorSetpoint.from_controls(c))
         rows.append(groundtruth_row(plant))
         plant.step_frame()
     rows.append(groundtruth_row(plant))

@@ -19,6 +19,7 @@ from sitl_plant.plant import PlantSim
 from sitl_plant.rigid_body import RigidBody, rotation_matrix
 from vehicle_interface.frames import euler_from_unit_quaternion as euler_from_quaternion
 from vehicle_interface.frames import quaternion_from_euler
+from vehicle_interface.actuators import ActuatorSetpoint
 
 VEH = load_vehicle()
 PAPER = load_plant_config()
@@ -158,15 +159,15 @@ def test_commands_beyond_the_rotor_limits_saturate_and_are_flagged(u):
 
 def test_plant_saturation_flag_and_rotor_thrusts_stay_in_bounds():
     sim = PlantSim(RB, VEH, hover_state((0, 0, 50)), seed=1)
-    sim.apply_setpoint(0.3, (1.0, -1.0, 1.0))          # full roll, pitch and yaw at low thrust
-    assert sim.saturated and sim.mixer_saturated
+    sim.apply_setpoint(ActuatorSetpoint(0.3, (1.0, -1.0, 1.0)))          # full roll, pitch and yaw at low thrust
+    assert sim.saturated and sim.model.mixer_saturated
     tmax = VEH.rotors.max_rotor_thrust_n
     for _ in range(500):
         sim.step_physics()
-        assert all(0.0 <= t <= tmax for t in sim.rotor_thrust_n)
-    assert sim.rotor_thrust_n == pytest.approx(sim.rotor_thrust_cmd_n, abs=1e-6)    # 17 tau_m: settled
-    assert sim.u_applied == pytest.approx(RigidBody(VEH).totals(sim.rotor_thrust_cmd_n), abs=1e-6)
-    sim.apply_setpoint(MG / VEH.max_thrust_n, (0.0, 0.0, 0.0))
+        assert all(0.0 <= t <= tmax for t in sim.model.rotor_thrust_n)
+    assert sim.model.rotor_thrust_n == pytest.approx(sim.model.rotor_thrust_cmd_n, abs=1e-6)    # 17 tau_m: settled
+    assert sim.u_applied == pytest.approx(RigidBody(VEH).totals(sim.model.rotor_thrust_cmd_n), abs=1e-6)
+    sim.apply_setpoint(ActuatorSetpoint(MG / VEH.max_thrust_n, (0.0, 0.0, 0.0)))
     assert not sim.saturated
 
 
@@ -202,7 +203,7 @@ def test_sensors_and_state_view_agree_with_the_rigid_body_state():
     for k in range(4000):     # 4 s: rolls, pitches and yaws through +-pi
         sim.step_physics()
         if k % 500 == 0:
-            s = sim.body_state
+            s = sim.model.body_state
             f = sim.sensors()
             assert abs(math.sqrt(sum(x * x for x in s[6:10])) - 1.0) < 1e-14
             assert f.omega_flu_rad_s == tuple(s[10:13])
