@@ -1,8 +1,8 @@
 """Setpoint (thrust N, torques N m about body forward-left-up) -> SET_ACTUATOR_CONTROL_TARGET group 0 controls.
 
 The normalised vehicle_interface.actuators.ActuatorSetpoint: torques about body FRD / the vehicle file's
-limits, clipped to -1..1, thrust / max_thrust_n clipped to 0..1. Non-finite values are refused (a NaN must
-never reach the wire). Pure.
+limits (nominal -1..1), thrust / max_thrust_n (nominal 0..1), sent UNCLIPPED: the plant is the one place that
+clips and flags saturation. Non-finite values are refused (a NaN must never reach the wire). Pure.
 """
 from __future__ import annotations
 
@@ -23,5 +23,4 @@ def normalized_controls(thrust_n: float, torque_flu_nm, vehicle: VehicleModel):
     isfinite = math.isfinite
     if not (isfinite(roll) and isfinite(pitch) and isfinite(yaw) and isfinite(sp.thrust_01)):
         raise ValueError(f"non-finite setpoint {sp}")
-    return (max(-1.0, min(1.0, roll)), max(-1.0, min(1.0, pitch)), max(-1.0, min(1.0, yaw)),
-            max(0.0, min(1.0, sp.thrust_01)), 0.0, 0.0, 0.0, 0.0)
+    return sp.controls()

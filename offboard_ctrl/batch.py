@@ -372,14 +372,13 @@ class ControllerBatch:
 
 
 def normalized_controls(thrust_n, torque_flu_nm, vehicle: VehicleModel) -> np.ndarray:
-    """actuators.normalized_controls per member: (4, B) = roll, pitch, yaw torque -1..1 (FRD), thrust 0..1.
-    A non-finite setpoint raises ValueError naming the members (a NaN must never reach the plant)."""
+    """actuators.normalized_controls per member: (4, B) = roll, pitch, yaw torque (FRD), thrust, normalised and
+    unclipped (the plant clips). A non-finite setpoint raises ValueError naming the members (a NaN must never
+    reach the plant)."""
     lim = vehicle.max_torque_nm
     t = frd_from_flu(torque_flu_nm)
     vals = np.array([t[0] / lim.roll, t[1] / lim.pitch, t[2] / lim.yaw, thrust_n / vehicle.max_thrust_n])
     bad = ~np.isfinite(vals).all(axis=0)
     if bad.any():
         raise ValueError(f"non-finite setpoint for members {np.flatnonzero(bad).tolist()}")
-    vals[:3] = np.minimum(np.maximum(vals[:3], -1.0), 1.0)
-    vals[3] = np.minimum(np.maximum(vals[3], 0.0), 1.0)
     return vals

@@ -259,3 +259,26 @@ def test_unrolled_reference_model_equals_the_matrix_exponential():
             want = np.array(ad) @ np.array(st.w_m) + np.array(bd) * vo
             np.testing.assert_allclose(c._reference_model_step(st, dt), want, rtol=1e-13, atol=1e-15)
 
+
+def test_setpoints_are_clipped_once_by_the_plant_which_flags_it():
+    """The controller sends the normalised setpoint unclipped (the scalar and the batched path alike) and
+    refuses a NaN; the plant clips it and `saturated` sees the controller's excess."""
+    from offboard_ctrl.actuators import normalized_controls
+    from offboard_ctrl.batch import normalized_controls as batch_controls
+    from sitl_plant.dynamics import hover_state
+    from sitl_plant.plant import PlantSim
+    lim = CVEH.max_torque_nm
+    thrust, torque = 1.5 * CVEH.max_thrust_n, (2.0 * lim.roll, 0.5 * lim.pitch, -0.25 * lim.yaw)
+    c = normalized_controls(thrust, torque, CVEH)
+    assert c == pytest.approx((2.0, -0.5, 0.25, 1.5, 0.0, 0.0, 0.0, 0.0), abs=1e-15)
+    np.testing.assert_array_equal(batch_controls(np.array([thrust, 0.5]), np.array([[t, 0.0] for t in torque]),
+                                                 CVEH)[:, 0], c[:4])
+    with pytest.raises(ValueError):
+        normalized_controls(float("nan"), torque, CVEH)
+    plant = PlantSim(PLANT, VEH, hover_state((0.0, 0.0, 2.0)), 1)
+    plant.apply_setpoint(ActuatorSetpoint.from_controls(c))
+    assert plant.saturated
+    assert plant.u_applied == pytest.approx((VEH.max_thrust_n, VEH.max_torque_nm.roll, 0.5 * VEH.max_torque_nm.pitch,
+                                             -0.25 * VEH.max_torque_nm.yaw), abs=1e-12)
+    plant.apply_setpoint(ActuatorSetpoint.from_controls(normalized_controls(0.5 * thrust, (0.0, 0.0, 0.0), CVEH)))
+    assert not plant.saturated
