@@ -90,6 +90,14 @@ def _det3(a, b, c):
             + c[0] * (a[1] * b[2] - a[2] * b[1]))
 
 
+def _stop_at_ground(s):
+    """The ground (home altitude, z = 0) for a state list [x, y, z, vx, vy, vz, ...]: no penetration, no bounce."""
+    if s[2] < 0.0:
+        s[2] = 0.0
+        s[5] = max(s[5], 0.0)
+    return s
+
+
 class PaperModel:
     """Eqs. (1)-(7), with the disturbance force F (world z-up, N) coupled as PlantConfig.coupling says:
     - `force`: F enters the accelerations as T in Eqs. (1)-(3). The controller's linearized chain then sees
@@ -141,11 +149,7 @@ class PaperModel:
         return f
 
     def step(self, dt_s: float):
-        s = _rk4_scalar(self.state, self.u_applied, self._force, self.p, dt_s)   # the state: python floats
-        if s[2] < 0.0:   # the ground (home altitude): no penetration, no bounce
-            s[2] = 0.0
-            s[5] = max(s[5], 0.0)
-        self.state = s
+        self.state = _stop_at_ground(_rk4_scalar(self.state, self.u_applied, self._force, self.p, dt_s))
         if self.matched and self.armed:
             # leaky double integrator: zeta_d'' = du1 - 2 w zeta_d' - w^2 zeta_d (semi-implicit Euler)
             off, rate = self.matched_thrust_offset
@@ -215,10 +219,7 @@ class RigidBodyModel:
 
     def step(self, dt_s: float):
         s = self.rigid.rk4_step(self.body_state, self.rotor_thrust_cmd_n, self._wind_zup, self._ext_zup, dt_s)
-        if s[2] < 0.0:   # the ground, as for the paper model
-            s[2] = 0.0
-            s[5] = max(s[5], 0.0)
-        self.body_state = s
+        self.body_state = _stop_at_ground(s)
         self._refresh()
 
     def _refresh(self):
