@@ -20,13 +20,15 @@ from dataclasses import replace
 import numpy as np
 
 from mission.cli import parse_seeds
-from mission.experiments import axes_of, extended, packaged_mission
+from mission.experiments import axes_of, extended
 from mission.inprocess import fly, start_state, train_centres, wire_measurement, with_turbulence
 from mission.metrics import iae_per_axis
 from offboard_ctrl import rbf
 from offboard_ctrl.actuators import normalized_controls
 from offboard_ctrl.config import load_controller_config, load_vehicle_model
 from offboard_ctrl.controllers import FeedbackLinearizingController, Reference
+from offboard_ctrl.kinds import ControllerKind
+from offboard_ctrl.mission_files import resolve_mission
 from sitl_plant.config import load_plant_config, load_vehicle
 from sitl_plant.plant import PlantSim
 from sitl_plant.telemetry import fields_from_sensors
@@ -74,7 +76,7 @@ def cmd_stability(args):
 def cmd_yaw(args):
     plant_cfg, veh, cfg, cveh = _configs()
     plant_cfg = with_turbulence(plant_cfg, args.wind, args.coupling)
-    plan = extended(packaged_mission("hover"), args.duration_s)
+    plan = extended(resolve_mission("hover"), args.duration_s)
     cen = train_centres(plant_cfg, veh, cfg, cveh, plan, args.seed)
     print(f"hover {args.duration_s:g} s, coupling {plant_cfg.coupling}, wind {args.wind}, seed {args.seed}")
     print(f"psi centres (k-means on the SF training flight's e_psi): max |mu| = "
@@ -129,7 +131,7 @@ def settled(norm: np.ndarray) -> bool:
 def run_case(task):
     coupling, experiment, duration_s, seed, (plant_cfg, veh, cfg, cveh) = task
     plant_cfg = with_turbulence(plant_cfg, "light", coupling)
-    plan = extended(packaged_mission(experiment), duration_s)
+    plan = extended(resolve_mission(experiment), duration_s)
     t0 = time.monotonic()
     cen = train_centres(plant_cfg, veh, cfg, cveh, plan, seed)
     axes = axes_of(experiment)
@@ -163,7 +165,7 @@ def cmd_table(args):
         pass
     have = {_key(r) for r in done}
     tasks = [(c, e, d, s, configs) for c in ("force", "matched") for e, d in CASES for s in args.seeds
-             if (c, e, extended(packaged_mission(e), d).duration_s, s) not in have]
+             if (c, e, extended(resolve_mission(e), d).duration_s, s) not in have]
     t0 = time.monotonic()
     results = list(done)
     with ProcessPoolExecutor(max_workers=args.jobs) as pool, open(args.out, "a") as fh:
@@ -195,10 +197,10 @@ def format_table(results) -> str:
             for a in axes:
                 m, s = vals[a].mean(), vals[a].std()
                 cell = f"{m:.3f} ({s:.3f})"
-                if kind != "SF-DOBC":
+                if kind != ControllerKind.SF_DOBC:
                     cell += f" {100 * (m - base[a]) / base[a]:+.1f} %"
                 cells.append(cell)
-            if kind == "SF-DOBC":
+            if kind == ControllerKind.SF_DOBC:
                 wmax, drift = "", ""
             else:
                 wmax = f"{max(r['weights'][kind][ch]['max'] for r in rs for ch in 'xyz'):.3g}"
@@ -206,7 +208,7 @@ def format_table(results) -> str:
                           and r["weights"][kind][ch]["max"] >= NEGLIGIBLE] for ch in ("x", "y", "z", "psi")}
                 drift = ", ".join(f"{ch}:{''.join(map(str, v)) if len(v) < len(rs) else 'all'}"
                                   for ch, v in d.items() if v) or "none"
-            name = kind if kind == "SF-DOBC" else f"SF-iDOBC {kind}"
+            name = kind if kind == ControllerKind.SF_DOBC else f"SF-iDOBC {kind}"
             lines.append(f"| {name} | " + " | ".join(cells) + f" | {wmax} | {drift} |")
     return "\n".join(lines)
 

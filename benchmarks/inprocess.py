@@ -13,10 +13,11 @@ import argparse
 import time
 
 from mission.batch import Member, fly_batch
-from mission.experiments import packaged_mission
 from mission.inprocess import fly, start_state, train_centres, wire_measurement
 from offboard_ctrl.config import load_controller_config, load_vehicle_model
 from offboard_ctrl.controllers import FeedbackLinearizingController, Reference
+from offboard_ctrl.kinds import ControllerKind
+from offboard_ctrl.mission_files import resolve_mission
 from sitl_plant.config import load_plant_config, load_vehicle
 from sitl_plant.plant import PlantSim
 from sitl_plant.telemetry import fields_from_sensors
@@ -32,7 +33,7 @@ def main():
     vehicle = load_vehicle(plant_cfg.vehicle)
     ctrl_cfg = load_controller_config()
     ctrl_vehicle = load_vehicle_model(ctrl_cfg.vehicle)
-    plan = packaged_mission("square")
+    plan = resolve_mission("square")
     centres = train_centres(plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, plan, 1)
 
     sim = PlantSim(plant_cfg, vehicle, start_state(plan), 1)
@@ -51,7 +52,7 @@ def main():
           f"{plant_cfg.frame_rate_hz:g} Hz control, wind {args.wind}")
     print(f"plant: {plant_us:.1f} us per physics step (RK4 + Dryden + coupling)")
     print(f"{'controller':<10} {'wall s':>8} {'RTF':>7} {'ctrl us/step':>13}")
-    for kind in ("SF", "SF-DOBC", "SF-iDOBC"):
+    for kind in ControllerKind:
         best = float("inf")
         for _ in range(args.repeat):
             t0 = time.perf_counter()
@@ -68,8 +69,8 @@ def main():
         print(f"batched: {args.batch} seeds of one controller per numpy step, one process "
               f"(SF-iDOBC with seed 1's centres)")
         print(f"{'controller':<10} {'wall s':>8} {'s/mission':>10} {'RTF/mission':>12}")
-        for kind in ("SF", "SF-DOBC", "SF-iDOBC"):
-            members = [Member(kind, s, centres if kind == "SF-iDOBC" else None) for s in range(1, args.batch + 1)]
+        for kind in ControllerKind:
+            members = [Member(kind, s, centres if kind == ControllerKind.SF_IDOBC else None) for s in range(1, args.batch + 1)]
             t0 = time.perf_counter()
             fly_batch(plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, members, plan)
             wall = time.perf_counter() - t0

@@ -21,12 +21,13 @@ import os
 import time
 
 from mission.compare import load_configs, run_comparison
-from mission.experiments import CONTROLLERS, packaged_mission
+from offboard_ctrl.kinds import ControllerKind
+from offboard_ctrl.mission_files import resolve_mission
 
 
 def timed(plan, seeds, cfgs, jobs, engine):
     t0 = time.perf_counter()
-    a = run_comparison(plan, seeds, CONTROLLERS, *cfgs, executor="process", jobs=jobs, engine=engine)
+    a = run_comparison(plan, seeds, tuple(ControllerKind), *cfgs, executor="process", jobs=jobs, engine=engine)
     return a, time.perf_counter() - t0
 
 
@@ -39,12 +40,12 @@ def main():
     args = ap.parse_args()
     plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = load_configs()
     cfgs = (plant_cfg.with_wind(args.wind), vehicle, ctrl_cfg, ctrl_vehicle)
-    plan = packaged_mission("square")
+    plan = resolve_mission("square")
     seeds = list(range(1, args.seeds + 1))
     a, wall = timed(plan, seeds, cfgs, args.jobs, "batch")
-    missions = len(seeds) * len(CONTROLLERS)
-    flights = len(seeds) * (len(CONTROLLERS) + 1) + 1
-    print(f"square ({plan.duration_s:g} s), {len(seeds)} seeds x {len(CONTROLLERS)} controllers, "
+    missions = len(seeds) * len(ControllerKind)
+    flights = len(seeds) * (len(ControllerKind) + 1) + 1
+    print(f"square ({plan.duration_s:g} s), {len(seeds)} seeds x {len(ControllerKind)} controllers, "
           f"{cfgs[0].physics_rate_hz:g} Hz physics / {cfgs[0].frame_rate_hz:g} Hz control, wind {args.wind}, "
           f"{args.jobs} worker processes on {os.cpu_count()} cores")
     print(f"engine {a['engine']}: wall time {wall:.1f} s: {len(seeds) / wall:.2f} seeds/s, "
@@ -55,11 +56,11 @@ def main():
         few = seeds[:args.scalar_seeds]
         s, swall = timed(plan, few, cfgs, args.jobs, "scalar")
         per_seed = swall / len(few)
-        print(f"engine scalar on {len(few)} seeds: {swall:.1f} s = {len(CONTROLLERS) * len(few) / swall:.2f} "
+        print(f"engine scalar on {len(few)} seeds: {swall:.1f} s = {len(ControllerKind) * len(few) / swall:.2f} "
               f"missions/s; extrapolated to {len(seeds)} seeds {per_seed * len(seeds):.0f} s; batch speed-up "
               f"{per_seed * len(seeds) / wall:.1f}x")
         worst = 0.0
-        for c in CONTROLLERS:
+        for c in ControllerKind:
             for ax in s["axes"]:
                 for x, y in zip(a["iae"][c][ax]["per_seed"], s["iae"][c][ax]["per_seed"]):
                     worst = max(worst, abs(x - y) / max(abs(y), 1e-3))

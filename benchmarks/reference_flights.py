@@ -14,8 +14,10 @@ from dataclasses import replace
 import numpy as np
 
 from mission.batch import Member, fly_batch
-from mission.experiments import load_configs, packaged_mission
+from mission.experiments import load_configs
 from mission.inprocess import fly, train_centres
+from offboard_ctrl.kinds import ControllerKind
+from offboard_ctrl.mission_files import resolve_mission
 
 
 def digest(flight) -> str:
@@ -35,7 +37,7 @@ def cases():
     for fidelity in ("paper", "rigid_body"):
         for coupling in (("force", "matched") if fidelity == "paper" else ("force",)):
             for mission in ("hover", "square"):
-                for kind in ("SF", "SF-DOBC", "SF-iDOBC"):
+                for kind in ControllerKind:
                     yield fidelity, coupling, mission, kind, "paper", "paper"
             if fidelity == "paper":
                 for law in ("sigma", "emod", "projection", "deadzone"):
@@ -52,20 +54,20 @@ def main():
     for fidelity, coupling, mission, kind, law, act in cases():
         plant_cfg = replace(plant0.with_wind("light"), fidelity=fidelity, coupling=coupling)
         ctrl_cfg = replace(ctrl0, rbf=replace(ctrl0.rbf, adaptation=law, activation=act))
-        plan = packaged_mission(mission)
+        plan = resolve_mission(mission)
         centres = None
-        if kind == "SF-iDOBC":
+        if kind == ControllerKind.SF_IDOBC:
             centres = train_centres(plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, plan, args.seed)
         flight = fly(plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, kind, plan, args.seed, centres=centres,
                      record_errors=True, duration_s=args.duration_s)
         print(f"{fidelity:<10} {coupling:<7} {mission:<6} {kind:<8} {law:<10} {act:<8} {digest(flight)}")
     plant_cfg = plant0.with_wind("light")
-    plan = packaged_mission("square")
-    for kind in ("SF", "SF-DOBC", "SF-iDOBC"):
+    plan = resolve_mission("square")
+    for kind in ControllerKind:
         members = []
         for seed in (1, 2, 3):
             centres = (train_centres(plant_cfg, vehicle, ctrl0, ctrl_vehicle, plan, seed)
-                       if kind == "SF-iDOBC" else None)
+                       if kind == ControllerKind.SF_IDOBC else None)
             members.append(Member(kind=kind, seed=seed, centres=centres))
         out = fly_batch(plant_cfg, vehicle, ctrl0, ctrl_vehicle, members, plan, duration_s=args.duration_s)
         print(f"batch      force   square {kind:<8} " + " ".join(f"{v!r}" for r in out.iae for v in r.values()))

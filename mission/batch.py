@@ -23,6 +23,7 @@ import numpy as np
 from offboard_ctrl.batch import ControllerBatch, normalized_controls
 from offboard_ctrl.config import ControllerConfig, VehicleModel
 from offboard_ctrl.controllers import CHANNELS, RbfCentres
+from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.waypoints import MissionPlan
 from sitl_plant.batch import PlantBatch, WindBatch, telemetry_fields, unsupported_reason
 from sitl_plant.config import PlantConfig, WindConfig
@@ -135,7 +136,7 @@ def fly_batch(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: Controll
     iae_list = [{a: float(iae[i, j]) for i, a in enumerate(axes)} for j in range(b)]
     weights = []
     for j, m in enumerate(members):
-        if m.kind != "SF-iDOBC":
+        if m.kind != ControllerKind.SF_IDOBC:
             weights.append({})
             continue
         wj = {}
@@ -164,7 +165,7 @@ def train_centres_batch(plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, plan, seeds)
     """mission.inprocess.train_centres for many seeds in one batch: SF flights on training_seed(seed), e logged,
     k-means per seed with its own Generator (seed + kmeans_seed_offset)."""
     flights = fly_batch(plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle,
-                        [Member("SF", training_seed(s)) for s in seeds], plan, record_errors=True)
+                        [Member(ControllerKind.SF, training_seed(s)) for s in seeds], plan, record_errors=True)
     return centres_from_errors(flights.errors, seeds, ctrl_cfg)
 
 
@@ -198,14 +199,14 @@ def run_batch_task(task: BatchTask, on_progress=None) -> list:
     """mission.compare.run_compare_job's result dicts for every seed of the task (and the floor), in order.
     `on_progress(fraction of the task done)`, if given, is called as the passes go."""
     seeds, plan = list(task.seeds), task.plan
-    idobc = "SF-iDOBC" in task.controllers
-    plain = [c for c in task.controllers if c != "SF-iDOBC"]
+    idobc = ControllerKind.SF_IDOBC in task.controllers
+    plain = [c for c in task.controllers if c != ControllerKind.SF_IDOBC]
     members = [Member(c, s) for s in seeds for c in plain]
     n_plain = len(members)
     if idobc:
-        members += [Member("SF", training_seed(s)) for s in seeds]
+        members += [Member(ControllerKind.SF, training_seed(s)) for s in seeds]
     if task.floor_seed is not None:
-        members.append(Member("SF", task.floor_seed, wind=replace(task.plant_cfg.wind, turbulence="none")))
+        members.append(Member(ControllerKind.SF, task.floor_seed, wind=replace(task.plant_cfg.wind, turbulence="none")))
     args = (task.plant_cfg, task.vehicle, task.ctrl_cfg, task.ctrl_vehicle)
     share = 0.5 if idobc else 1.0
 
@@ -220,14 +221,14 @@ def run_batch_task(task: BatchTask, on_progress=None) -> list:
     def put(res, j, kind, r):
         r["iae"][kind] = {a: res.iae[j][a] for a in task.axes}
         r["held"][kind], r["guarded"][kind] = int(res.held[j]), int(res.guarded[j])
-        if kind == "SF-iDOBC":
+        if kind == ControllerKind.SF_IDOBC:
             r["weights"] = res.weights[j]
 
     for j in range(n_plain):
         put(first, j, members[j].kind, out[j // len(plain)])
     if idobc:
         centres = centres_from_errors(first.errors, seeds, task.ctrl_cfg)
-        second = fly_batch(*args, [Member("SF-iDOBC", s, c) for s, c in zip(seeds, centres)], plan,
+        second = fly_batch(*args, [Member(ControllerKind.SF_IDOBC, s, c) for s, c in zip(seeds, centres)], plan,
                            on_progress=stage(0.5))
         for j in range(len(seeds)):
             put(second, j, "SF-iDOBC", out[j])

@@ -9,6 +9,8 @@ import sys
 import time
 
 from offboard_ctrl.config import ConfigError as CtrlConfigError
+from offboard_ctrl.kinds import ControllerKind
+from offboard_ctrl.mission_files import resolve_mission
 from offboard_ctrl.waypoints import MissionError
 from sitl_plant.config import ConfigError as PlantConfigError
 
@@ -17,35 +19,38 @@ from . import launcher
 from .inprocess import with_turbulence
 
 
+def run_repro(plans: dict, seeds, plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, jobs: int = 1, progress=None) -> dict:
+    """{experiment: mission.compare.analyze(...)}: every controller on every seed of each experiment, scalar engine
+    (the code path the two processes reproduce bit for bit), the no-wind floor on seed 0; all jobs in one pool."""
+    from . import compare as cmp
+    all_jobs = []
+    for exp, plan in plans.items():
+        all_jobs += cmp.build_jobs(plan, seeds, tuple(ControllerKind), plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle,
+                                   ex.axes_of(exp), tag=exp, floor_seed=0)
+    results = cmp.run_jobs(all_jobs, "process" if jobs > 1 else None, jobs, progress)
+    return {exp: cmp.analyze([r for r in results if r["tag"] == exp], tuple(ControllerKind), None, ex.axes_of(exp),
+                             cmp.config_meta(plan, plant_cfg, ctrl_cfg)) for exp, plan in plans.items()}
+
+
 def cmd_repro(args) -> int:
+    from .compare import ProgressBar, json_safe
     plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = ex.load_configs(args.plant_config, args.controller_config)
     plant_cfg = with_turbulence(plant_cfg, args.wind, args.coupling)
     exps = ex.EXPERIMENTS if args.experiment == "all" else (args.experiment,)
-    jobs = [ex.Job(e, ex.extended(ex.packaged_mission(e), args.duration_s), s, plant_cfg, vehicle, ctrl_cfg,
-                   ctrl_vehicle, ex.CONTROLLERS) for e in exps for s in args.seeds]
-    floors_jobs = [ex.Job(e, ex.extended(ex.packaged_mission(e), args.duration_s), 0, plant_cfg.with_wind("none"),
-                          vehicle, ctrl_cfg, ctrl_vehicle, ("SF",)) for e in exps]
+    plans = {e: ex.extended(resolve_mission(e), args.duration_s) for e in exps}
     t0 = time.monotonic()
-
-    def progress(done, total, res):
-        print(f"[{time.monotonic() - t0:6.1f} s] {done}/{total} flight sets done "
-              f"({res['experiment']}, seed {res['seed']})", file=sys.stderr, flush=True)
-
-    results = ex.run_jobs(jobs + floors_jobs, args.jobs, progress)
-    floors = {r["experiment"]: r["iae"]["SF"] for r in results[len(jobs):]}
-    results = results[:len(jobs)]
-    summary = ex.summarize(results)
-    weights = ex.weight_report(results)
+    analyses = run_repro(plans, args.seeds, plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, args.jobs,
+                         ProgressBar(0, "flight sets done (seed x controllers, and the no-wind floors)"))
     if args.json:
-        print(json.dumps(summary))
+        print(json.dumps(json_safe(ex.paper_summary(analyses))))
     else:
         header = (f"sitl-mission repro: coupling {plant_cfg.coupling}, wind {plant_cfg.wind.turbulence}, seeds "
                   f"{args.seeds[0]}-{args.seeds[-1]} ({len(args.seeds)}), "
                   f"{plant_cfg.physics_rate_hz:g} Hz physics / {plant_cfg.frame_rate_hz:g} Hz control, "
                   f"RBF activation {ctrl_cfg.rbf.activation}, adaptation {ctrl_cfg.rbf.adaptation}")
-        print(ex.format_tables(summary, weights, floors, header))
-    for exp, chans in weights.items():     # divergence warnings always reach the user, also with --json
-        for ch, w in chans.items():
+        print(ex.format_tables(analyses, header))
+    for exp, a in analyses.items():     # divergence warnings always reach the user, also with --json
+        for ch, w in a["weights"].items():
             if w["growing_seeds"] and args.json:
                 print(f"WARNING: {exp}: SF-iDOBC weights of channel {ch} still growing (||Theta|| max "
                       f"{w['max']:.3g}) on seeds {w['growing_seeds']}", file=sys.stderr)

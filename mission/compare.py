@@ -30,7 +30,7 @@ rigid_body, advection air_relative) and for --log-dir (the batch keeps no per-fl
 reaches the bar through a multiprocessing queue with the local process pool; with dask or ray it advances when
 a task completes.
 
-Statistics, per controller and axis over seeds: mean, sample standard deviation (ddof = 1) and the 95 %
+Statistics (mission.statistics, shared with repro and report), per controller and axis over seeds: mean, sample standard deviation (ddof = 1) and the 95 %
 confidence interval of the mean, mean +- t(0.975, n - 1) s / sqrt(n) (Student t, scipy.stats.t); n = 1 gives
 no interval (null in JSON, nan in text). Paired reduction of controller c against the baseline b, per seed:
 r = 100 (IAE_b - IAE_c) / IAE_b (positive: c is better), then mean, std and the same t interval over seeds
@@ -54,7 +54,7 @@ none (a step of A metres costs 2A for the (s + 2)^4 loops even without wind).
      "wind_mismatch_m_s": float, "warnings": [str], "engine": "batch"|"scalar", "wall_time_s": float}
 Non-finite numbers are null.
 
-Executors. The default is a local ProcessPoolExecutor over all cores. `make_executor(name, jobs)` returns a
+Executors (mission.executors, shared with repro and report). The default is a local ProcessPoolExecutor over all cores. `make_executor(name, jobs)` returns a
 concurrent.futures.Executor: 'process', 'serial' (in this process: debugging), 'dask' (a
 distributed.Client(address).get_executor(): a LocalCluster without --address) or 'ray' (a thin adapter
 over ray.remote and ObjectRef.future()). `run_jobs(..., executor=)` also accepts any Executor object, which
@@ -73,69 +73,37 @@ import re
 import sys
 import time
 import typing
-from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, Executor, ProcessPoolExecutor, wait
 from dataclasses import dataclass, replace
-from importlib import resources
-from pathlib import Path
 
 import numpy as np
-from scipy import stats
 
-from offboard_ctrl.config import CONTROLLERS, ControllerConfig
-from offboard_ctrl.waypoints import MissionError, MissionPlan, load_mission
+from offboard_ctrl.config import ControllerConfig
+from offboard_ctrl.kinds import ControllerKind
+from offboard_ctrl.mission_files import resolve_mission
+from offboard_ctrl.waypoints import MissionPlan
 from sitl_plant.config import PlantConfig
 from sitl_plant.plant import PlantSim
 
 from . import experiments as ex
 from .batch import BatchTask, batch_unsupported, run_batch_task
+from .executors import EXECUTORS, make_executor
 from .inprocess import fly, start_state, train_centres, with_turbulence
 from .metrics import iae_per_axis
+from .statistics import mean_ci, paired_reduction_pct, reduction_pct, win_shares
 
 AXES = ("x", "y", "z", "psi")
 WIND_COLUMNS = ("gust_u_m_s", "gust_v_m_s", "gust_w_m_s")   # the wind itself (the force on a rigid body
 # also depends on how the vehicle moves through it)
-EXECUTORS = ("process", "serial", "dask", "ray")
 ENGINES = ("auto", "batch", "scalar")
 
 
 # ---------------------------------------------------------------------------------------------------------
-# Statistics (pure)
+# Baseline
 # ---------------------------------------------------------------------------------------------------------
 
-def mean_ci(values, level: float = 0.95) -> dict:
-    """{'mean', 'std' (ddof 1), 'ci95': [lo, hi]} of the mean by Student's t; nan where undefined."""
-    v = np.asarray([x for x in values if np.isfinite(x)], float)
-    n = v.size
-    if n == 0:
-        return {"mean": math.nan, "std": math.nan, "ci95": [math.nan, math.nan], "n": 0}
-    mean = float(v.mean())
-    if n == 1:
-        return {"mean": mean, "std": math.nan, "ci95": [math.nan, math.nan], "n": 1}
-    std = float(v.std(ddof=1))
-    half = float(stats.t.ppf(0.5 + level / 2.0, n - 1)) * std / math.sqrt(n)
-    return {"mean": mean, "std": std, "ci95": [mean - half, mean + half], "n": n}
-
-
-def paired_reduction_pct(base, new) -> np.ndarray:
-    """Per seed 100 (base - new) / base; nan where base is 0."""
-    b, c = np.asarray(base, float), np.asarray(new, float)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(b != 0.0, 100.0 * (b - c) / b, np.nan)
-
-
-def win_shares(iae_by_ctrl: dict) -> dict:
-    """{ctrl: share of seeds with the lowest value}, ties split equally; iae_by_ctrl: {ctrl: per-seed array}."""
-    names = list(iae_by_ctrl)
-    m = np.column_stack([np.asarray(iae_by_ctrl[c], float) for c in names])      # seeds x controllers
-    if m.shape[0] == 0:
-        return {c: math.nan for c in names}
-    best = m == m.min(axis=1, keepdims=True)
-    credit = best / best.sum(axis=1, keepdims=True)
-    return {c: float(credit[:, i].mean()) for i, c in enumerate(names)}
-
-
 def default_baseline(controllers) -> str:
-    return "SF-DOBC" if "SF-DOBC" in controllers else controllers[0]
+    return ControllerKind.SF_DOBC if ControllerKind.SF_DOBC in controllers else controllers[0]
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -169,17 +137,17 @@ def run_compare_job(cj: CompareJob) -> dict:
     out = {"tag": cj.tag, "role": cj.role, "seed": j.seed, "iae": {}, "weights": {}, "held": {}, "guarded": {},
            "wind_mismatch_m_s": 0.0}
     centres = None
-    if "SF-iDOBC" in j.controllers:
+    if ControllerKind.SF_IDOBC in j.controllers:
         centres = train_centres(j.plant_cfg, j.vehicle, j.ctrl_cfg, j.ctrl_vehicle, j.plan, j.seed)
     log = cj.log_dir is not None and (cj.log_seeds is None or j.seed in cj.log_seeds)
     wind0 = None
     for kind in j.controllers:
         flight = fly(j.plant_cfg, j.vehicle, j.ctrl_cfg, j.ctrl_vehicle, kind, j.plan, j.seed,
-                     centres=centres if kind == "SF-iDOBC" else None)
+                     centres=centres if kind == ControllerKind.SF_IDOBC else None)
         iae = iae_per_axis(flight.log, j.plan)
         out["iae"][kind] = {a: iae[a] for a in cj.axes}
         out["held"][kind], out["guarded"][kind] = int(flight.held_steps), int(flight.guarded_steps)
-        if kind == "SF-iDOBC":
+        if kind == ControllerKind.SF_IDOBC:
             out["weights"] = {ch: ex.weight_growth(v) for ch, v in flight.monitor.items()}
         wind = np.column_stack([flight.log[c] for c in WIND_COLUMNS])
         if wind0 is None:
@@ -230,77 +198,8 @@ class QueueReporter:
 
 
 # ---------------------------------------------------------------------------------------------------------
-# Executors and progress
+# Progress
 # ---------------------------------------------------------------------------------------------------------
-
-class SerialExecutor(Executor):
-    """Runs each task when it is submitted, in this process (debugging; no pickling)."""
-
-    def submit(self, fn, /, *args, **kwargs):
-        fut = Future()
-        try:
-            fut.set_result(fn(*args, **kwargs))
-        except BaseException as exc:        # delivered through the future, like a pool does
-            fut.set_exception(exc)
-        return fut
-
-
-class _OwningExecutor(Executor):
-    """Delegates to `inner`; shutdown also closes what created it (a Dask client)."""
-
-    def __init__(self, inner, owner):
-        self.inner, self.owner = inner, owner
-
-    def submit(self, fn, /, *args, **kwargs):
-        return self.inner.submit(fn, *args, **kwargs)
-
-    def shutdown(self, wait=True, **kwargs):
-        self.inner.shutdown(wait=wait)
-        self.owner.close()
-
-
-class RayExecutor(Executor):
-    """concurrent.futures interface over Ray tasks: submit -> ray.remote(fn).remote(...).future()."""
-
-    def __init__(self, ray, jobs: int | None):
-        self.ray = ray
-        self._remote = {}
-
-    def submit(self, fn, /, *args, **kwargs):
-        rf = self._remote.get(fn)
-        if rf is None:
-            rf = self._remote[fn] = self.ray.remote(fn)
-        return rf.remote(*args, **kwargs).future()
-
-    def shutdown(self, wait=True, **kwargs):
-        self.ray.shutdown()
-
-
-def make_executor(name: str, jobs: int | None = None, address: str | None = None) -> Executor:
-    """A concurrent.futures.Executor by name: process (default: local processes), serial, dask, ray."""
-    if name == "process":
-        return ProcessPoolExecutor(max_workers=max(1, jobs or os.cpu_count() or 1))
-    if name == "serial":
-        return SerialExecutor()
-    if name == "dask":
-        try:
-            from distributed import Client
-        except ImportError:
-            raise RuntimeError("the dask executor needs Dask's distributed scheduler: "
-                               "pip install 'dask[distributed]'") from None
-        client = Client(address) if address else Client(n_workers=max(1, jobs or os.cpu_count() or 1),
-                                                        threads_per_worker=1)
-        return _OwningExecutor(client.get_executor(), client)
-    if name == "ray":
-        try:
-            import ray
-        except ImportError:
-            raise RuntimeError("the ray executor needs Ray: pip install 'ray'") from None
-        if not ray.is_initialized():
-            ray.init(address=address) if address else ray.init(num_cpus=jobs or None)
-        return RayExecutor(ray, jobs)
-    raise ValueError(f"unknown executor {name!r}: choose one of {', '.join(EXECUTORS)}")
-
 
 def _clock(seconds: float) -> str:
     if not math.isfinite(seconds):
@@ -455,21 +354,6 @@ def choose_engine(engine: str, plant_cfg: PlantConfig, ctrl_cfg: ControllerConfi
 # Building and analysing a comparison
 # ---------------------------------------------------------------------------------------------------------
 
-def packaged_missions() -> tuple:
-    d = resources.files("mission") / "data" / "missions"
-    return tuple(sorted(p.name[:-5] for p in d.iterdir() if p.name.endswith(".yaml")))
-
-
-def resolve_mission(text: str) -> MissionPlan:
-    """A mission file path, or the name of a packaged mission (hover, square)."""
-    if Path(text).is_file():
-        return load_mission(text)
-    if text in packaged_missions():
-        return ex.packaged_mission(text)
-    raise MissionError(f"{text}: no such mission file, and not a packaged mission "
-                       f"({', '.join(packaged_missions())})")
-
-
 def default_axes(plan: MissionPlan) -> tuple:
     """x, y, z, and psi when the mission commands a heading change (hover: psi0 = pi/4 -> 0; square: none)."""
     yaws = {plan.start_yaw_rad} | {w.yaw_rad for w in plan.waypoints}
@@ -504,8 +388,10 @@ def plant_config_error(plant_cfg: PlantConfig, vehicle, plan: MissionPlan) -> st
 
 
 def build_jobs(plan: MissionPlan, seeds, controllers, plant_cfg: PlantConfig, vehicle, ctrl_cfg: ControllerConfig,
-               ctrl_vehicle, axes=None, tag: str = "", log_dir=None, log_seeds=None, floor: bool = True) -> list:
-    """The seed jobs of one comparison, then (floor=True) its no-wind SF job."""
+               ctrl_vehicle, axes=None, tag: str = "", log_dir=None, log_seeds=None, floor: bool = True,
+               floor_seed: int | None = None) -> list:
+    """The seed jobs of one comparison, then (floor=True) its no-wind SF job on floor_seed (default: the first
+    seed; `repro` flies it on seed 0)."""
     axes = tuple(axes or default_axes(plan))
     controllers = tuple(controllers)
     log_dir = None if log_dir is None else str(log_dir)
@@ -513,8 +399,9 @@ def build_jobs(plan: MissionPlan, seeds, controllers, plant_cfg: PlantConfig, ve
     out = [CompareJob(ex.Job(plan.name, plan, int(s), plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, controllers),
                       axes, "seed", tag, log_dir, log_seeds) for s in seeds]
     if floor:
-        out.append(CompareJob(ex.Job(plan.name, plan, int(seeds[0]), plant_cfg.with_wind("none"), vehicle, ctrl_cfg,
-                                     ctrl_vehicle, ("SF",)), axes, "floor", tag, None, None))
+        fs = int(seeds[0]) if floor_seed is None else int(floor_seed)
+        out.append(CompareJob(ex.Job(plan.name, plan, fs, plant_cfg.with_wind("none"), vehicle, ctrl_cfg,
+                                     ctrl_vehicle, (ControllerKind.SF,)), axes, "floor", tag, None, None))
     return out
 
 
@@ -550,7 +437,7 @@ def analyze(results, controllers=None, baseline: str | None = None, axes=None, m
         for a in axes:
             r = paired_reduction_pct(per[baseline][a], per[c][a])
             bm, cm = float(per[baseline][a].mean()), float(per[c][a].mean())
-            red[c][a] = {**_drop_n(mean_ci(r)), "per_seed": r.tolist(), "of_means": ex.reduction_pct(bm, cm)}
+            red[c][a] = {**_drop_n(mean_ci(r)), "per_seed": r.tolist(), "of_means": reduction_pct(bm, cm)}
     wins = {c: {} for c in controllers}
     for a in axes:
         for c, share in win_shares({c: per[c][a] for c in controllers}).items():
@@ -692,7 +579,7 @@ def add_parser(sub):
     p = sub.add_parser("compare", help="paired Monte-Carlo comparison of controllers on one mission (in-process)",
                        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("mission", help="packaged mission name (hover, square) or a mission file")
-    p.add_argument("--controllers", type=_csv_list, default=list(CONTROLLERS),
+    p.add_argument("--controllers", type=_csv_list, default=list(ControllerKind),
                    help="comma-separated, e.g. SF,SF-DOBC,SF-iDOBC (default)")
     p.add_argument("--seeds", type=ex.seeds_arg, default=list(range(1, 11)), help="e.g. 1-100 or 1,4,9 (default 1-10)")
     p.add_argument("--baseline", default=None, help="reductions are against this controller "
@@ -718,8 +605,7 @@ def run_comparison(plan, seeds, controllers, plant_cfg, vehicle, ctrl_cfg, ctrl_
                    progress=None, engine: str = "auto") -> dict:
     """Build, run and analyse one comparison; returns the JSON-shaped dict (with 'engine': batch | scalar)."""
     for c in controllers:
-        if c not in CONTROLLERS:
-            raise ValueError(f"unknown controller {c!r}: choose from {', '.join(CONTROLLERS)}")
+        ControllerKind.parse(c)         # ValueError naming the choices
     axes = tuple(axes or default_axes(plan))
     for ax in axes:
         if ax not in AXES:

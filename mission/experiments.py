@@ -1,27 +1,23 @@
 """The paper's two experiments, in-process, over seeds: SF, SF-DOBC and SF-iDOBC on the same wind per seed.
 
-Pure apart from the optional process pool: configs and plans in, numbers out; the CLI prints.
+The flights run through mission.compare (one Monte-Carlo pipeline for compare, repro and report); this
+module holds what is the paper's: its experiments, its published numbers and the table layout `repro` prints.
 """
 from __future__ import annotations
 
 import argparse
-import math
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, replace
-from importlib import resources
-from pathlib import Path
 
 import numpy as np
 
 from offboard_ctrl.config import ControllerConfig, VehicleModel, load_controller_config, load_vehicle_model
-from offboard_ctrl.waypoints import MissionPlan, load_mission
+from offboard_ctrl.kinds import ControllerKind
+from offboard_ctrl.waypoints import MissionPlan
 from sitl_plant.config import PlantConfig, load_plant_config, load_vehicle
 from sitl_plant.dynamics import VehicleParams
 
-from .inprocess import fly, train_centres
-from .metrics import iae_per_axis
+from .statistics import reduction_pct
 
-CONTROLLERS = ("SF", "SF-DOBC", "SF-iDOBC")
 EXPERIMENTS = ("hover", "square")
 
 # The paper's Tables 1 and 2 (it reports SF-DOBC and SF-iDOBC only).
@@ -65,20 +61,6 @@ def load_configs(plant_config=None, controller_config=None):
     return plant_cfg, load_vehicle(plant_cfg.vehicle), ctrl_cfg, load_vehicle_model(ctrl_cfg.vehicle)
 
 
-def packaged_mission_path(name: str):
-    """Path of a mission shipped with the package (hover, square), or None."""
-    path = Path(str(resources.files("mission") / "data" / "missions" / f"{name}.yaml"))
-    return path if path.is_file() else None
-
-
-def packaged_mission(name: str) -> MissionPlan:
-    """The example missions shipped with the package (hover, square)."""
-    path = packaged_mission_path(name)
-    if path is None:
-        raise ValueError(f"no packaged mission {name!r}")
-    return load_mission(path)
-
-
 def extended(plan: MissionPlan, duration_s: float | None) -> MissionPlan:
     """The plan with its last waypoint held until `duration_s` (None: unchanged)."""
     if duration_s is None or duration_s <= plan.duration_s:
@@ -116,74 +98,21 @@ def weight_growth(theta_norm: np.ndarray) -> dict:
             "growing": bool(late > 1.0 and late > 1.5 * early)}
 
 
-def run_job(job: Job) -> dict:
-    """All controllers on one seed: {'seed', 'iae': {ctrl: {axis: ..}}, 'weights': {channel: ..}, 'held', 'guarded'}."""
-    out = {"experiment": job.experiment, "seed": job.seed, "iae": {}, "weights": {}, "held": {}, "guarded": {}}
-    centres = None
-    if "SF-iDOBC" in job.controllers:
-        centres = train_centres(job.plant_cfg, job.vehicle, job.ctrl_cfg, job.ctrl_vehicle, job.plan, job.seed)
-    for kind in job.controllers:
-        flight = fly(job.plant_cfg, job.vehicle, job.ctrl_cfg, job.ctrl_vehicle, kind, job.plan, job.seed,
-                     centres=centres if kind == "SF-iDOBC" else None)
-        iae = iae_per_axis(flight.log, job.plan)
-        out["iae"][kind] = {a: iae[a] for a in axes_of(job.experiment)}
-        out["held"][kind], out["guarded"][kind] = flight.held_steps, flight.guarded_steps
-        if kind == "SF-iDOBC":
-            out["weights"] = {ch: weight_growth(v) for ch, v in flight.monitor.items()}
-    return out
+def paper_summary(analyses: dict) -> dict:
+    """{experiment: {controller: {'iae_mean': {axis}, 'iae_std': {axis}}}} (`repro --json`) from
+    {experiment: mission.compare.analyze(...)}; std is the sample std (ddof 1), as everywhere."""
+    return {exp: {c: {"iae_mean": {ax: a["iae"][c][ax]["mean"] for ax in a["axes"]},
+                      "iae_std": {ax: a["iae"][c][ax]["std"] for ax in a["axes"]}} for c in a["controllers"]}
+            for exp, a in analyses.items()}
 
 
-def run_jobs(jobs, n_workers: int = 1, progress=None):
-    """Run jobs (in a process pool when n_workers > 1); `progress(done, total, result)` after each."""
-    results = []
-    if n_workers <= 1:
-        for i, job in enumerate(jobs):
-            results.append(run_job(job))
-            if progress:
-                progress(i + 1, len(jobs), results[-1])
-        return results
-    with ProcessPoolExecutor(max_workers=n_workers) as pool:
-        for i, res in enumerate(pool.map(run_job, jobs)):
-            results.append(res)
-            if progress:
-                progress(i + 1, len(jobs), res)
-    return results
-
-
-def summarize(results) -> dict:
-    """{experiment: {controller: {'iae_mean': {axis}, 'iae_std': {axis}}}} (std with ddof = 0 over seeds)."""
-    out = {}
-    for exp in sorted({r["experiment"] for r in results}, key=EXPERIMENTS.index):
-        rs = [r for r in results if r["experiment"] == exp]
-        out[exp] = {}
-        for kind in rs[0]["iae"]:
-            vals = {a: np.array([r["iae"][kind][a] for r in rs]) for a in axes_of(exp)}
-            out[exp][kind] = {"iae_mean": {a: float(v.mean()) for a, v in vals.items()},
-                              "iae_std": {a: float(v.std()) for a, v in vals.items()}}
-    return out
-
-
-def weight_report(results) -> dict:
-    """{experiment: {channel: {'final_mean', 'max', 'growing_seeds'}}} for SF-iDOBC."""
-    out = {}
-    for exp in {r["experiment"] for r in results}:
-        rs = [r for r in results if r["experiment"] == exp and r["weights"]]
-        if not rs:
-            continue
-        out[exp] = {}
-        for ch in rs[0]["weights"]:
-            out[exp][ch] = {"final_mean": float(np.mean([r["weights"][ch]["final"] for r in rs])),
-                            "max": float(max(r["weights"][ch]["max"] for r in rs)),
-                            "growing_seeds": [r["seed"] for r in rs if r["weights"][ch]["growing"]]}
-    return out
-
-
-def reduction_pct(base: float, new: float) -> float:
-    return 100.0 * (base - new) / base if base else math.nan
-
-
-def format_tables(summary: dict, weights: dict, floors: dict, header: str) -> str:
-    """Tables laid out like the paper's Tables 1 and 2, with the paper's numbers beside them."""
+def format_tables(analyses: dict, header: str) -> str:
+    """Tables laid out like the paper's Tables 1 and 2, with the paper's numbers beside them, from
+    {experiment: mission.compare.analyze(...)}: mean +- std (ddof 1), reductions of the means, the no-wind floor,
+    the SF-iDOBC weight norms and a warning per channel whose weights keep growing."""
+    summary = paper_summary(analyses)
+    weights = {exp: a["weights"] for exp, a in analyses.items() if a["weights"]}
+    floors = {exp: a["no_wind_floor"] for exp, a in analyses.items() if a["no_wind_floor"]}
     lines = [header]
     for n, exp in enumerate(summary, start=1):
         axes = axes_of(exp)
@@ -192,10 +121,10 @@ def format_tables(summary: dict, weights: dict, floors: dict, header: str) -> st
                   "".join(f"{a:>18}" for a in axes)]
         for kind, s in summary[exp].items():
             lines.append(f"{kind:<26}" + "".join(f"{s['iae_mean'][a]:>10.3f} +-{s['iae_std'][a]:>6.3f}" for a in axes))
-        if "SF-DOBC" in summary[exp] and "SF-iDOBC" in summary[exp]:
+        if ControllerKind.SF_DOBC in summary[exp] and ControllerKind.SF_IDOBC in summary[exp]:
             d, i = summary[exp]["SF-DOBC"]["iae_mean"], summary[exp]["SF-iDOBC"]["iae_mean"]
             lines.append(f"{'Reduction iDOBC/DOBC (%)':<26}" + "".join(f"{reduction_pct(d[a], i[a]):>18.1f}" for a in axes))
-        if "SF" in summary[exp] and "SF-DOBC" in summary[exp]:
+        if ControllerKind.SF in summary[exp] and ControllerKind.SF_DOBC in summary[exp]:
             s, d = summary[exp]["SF"]["iae_mean"], summary[exp]["SF-DOBC"]["iae_mean"]
             lines.append(f"{'Reduction DOBC/SF (%)':<26}" + "".join(f"{reduction_pct(s[a], d[a]):>18.1f}" for a in axes))
         if exp in floors:

@@ -14,6 +14,7 @@ import numpy as np
 from offboard_ctrl.actuators import normalized_controls
 from offboard_ctrl.config import ControllerConfig, VehicleModel
 from offboard_ctrl.controllers import CHANNELS, FeedbackLinearizingController, RbfCentres, Reference
+from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.measurement import Measurement
 from offboard_ctrl.rbf import kmeans_centres
 from offboard_ctrl.waypoints import MissionPlan
@@ -88,7 +89,7 @@ def fly(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: ControllerConf
         if record_errors:
             for ch, c in ctrl.channels.items():
                 errors[ch].append(c.e)
-        if kind == "SF-iDOBC":
+        if kind == ControllerKind.SF_IDOBC:
             for ch, c in ctrl.channels.items():
                 theta[ch].append(math.hypot(*c.theta))
         if record_lyapunov:

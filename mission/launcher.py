@@ -23,10 +23,12 @@ from pathlib import Path
 import yaml
 
 from offboard_ctrl.config import load_controller_config, load_vehicle_model
-from offboard_ctrl.waypoints import MissionError, MissionPlan, load_mission
+from offboard_ctrl.kinds import ControllerKind
+from offboard_ctrl.mission_files import resolve_mission_path
+from offboard_ctrl.waypoints import load_mission
 from sitl_plant.config import load_plant_config, load_vehicle
 
-from .experiments import packaged_mission_path, weight_growth
+from .experiments import weight_growth
 from .inprocess import train_centres, with_turbulence
 from .logs import mission_yaml, read_controller, read_groundtruth
 from .metrics import iae_per_axis
@@ -34,17 +36,6 @@ from .metrics import iae_per_axis
 
 class LaunchError(RuntimeError):
     """A child process failed; the message carries its exit code and last output lines."""
-
-
-def resolve_mission(arg: str) -> tuple[Path, MissionPlan]:
-    """A packaged mission name (hover, square) or a path to a YAML / QGC WPL file."""
-    path = Path(arg)
-    if not path.exists():
-        packaged = packaged_mission_path(arg)
-        if packaged is None:
-            raise MissionError(f"{arg}: no such file, and not a packaged mission (hover, square)")
-        path = packaged
-    return path, load_mission(path)
 
 
 def free_udp_port() -> int:
@@ -189,7 +180,8 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
     'placement'}. `lockstep_wait`: see placement()."""
     where = placement(clock, lockstep_wait)
     t0 = time.monotonic()
-    mission_path, plan = resolve_mission(mission)
+    mission_path = resolve_mission_path(mission)
+    plan = load_mission(mission_path)
     plant_cfg = with_turbulence(load_plant_config(plant_config), wind, coupling)
     ctrl_cfg = load_controller_config(controller_config)
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
@@ -197,7 +189,7 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
     run.mkdir(parents=True, exist_ok=True)
     (run / "mission.yaml").write_text(mission_yaml(plan))     # so `sitl-mission plot RUN` draws the reference
     ctrl_args = []
-    if controller == "SF-iDOBC":
+    if controller == ControllerKind.SF_IDOBC:
         if progress:
             progress("training RBF centres (k-means on a nominal-controller flight) ...")
         centres = train_centres(plant_cfg, load_vehicle(plant_cfg.vehicle), ctrl_cfg,
@@ -269,7 +261,7 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
     log = read_groundtruth(gt_path)
     iae = iae_per_axis(log, plan, include_psi=plan.name != "square")
     weights = {}
-    clog = read_controller(run / "controller") if controller == "SF-iDOBC" else None
+    clog = read_controller(run / "controller") if controller == ControllerKind.SF_IDOBC else None
     if clog is not None:
         weights = {ch: weight_growth(clog[f"{ch}_theta_norm"]) for ch in ("x", "y", "z", "psi")
                    if f"{ch}_theta_norm" in clog}
@@ -325,7 +317,7 @@ def cmd_fly(args) -> int:
 def register(sub):
     f = sub.add_parser("fly", help="fly a mission with sitl-plant and offboard-ctrl as two processes over MAVLink")
     f.add_argument("mission", help="a mission file (YAML or QGC WPL 110) or a packaged mission: hover, square")
-    f.add_argument("--controller", choices=("SF", "SF-DOBC", "SF-iDOBC"), default="SF-iDOBC")
+    f.add_argument("--controller", choices=ControllerKind.names(), default=ControllerKind.SF_IDOBC.value)
     f.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     f.add_argument("--wind", choices=("none", "light", "moderate", "severe"), default=None,
                    help="turbulence preset (default: light, as repro; with --plant-config: that file's wind)")

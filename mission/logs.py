@@ -19,12 +19,12 @@ from __future__ import annotations
 
 import json
 import math
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 from offboard_ctrl.controllers import CHANNELS
+from offboard_ctrl.mission_files import packaged_mission_path
 from offboard_ctrl.waypoints import MissionPlan, load_mission
 from sitl_plant.groundtruth import COLUMNS
 
@@ -184,7 +184,7 @@ def read_mission(directory) -> MissionPlan | None:
     if meta.get("mission_file") and Path(meta["mission_file"]).is_file():
         return load_mission(meta["mission_file"])
     name = meta.get("mission")
-    packaged = resources.files("mission") / "data" / "missions" / f"{name}.yaml"
-    if isinstance(name, str) and name and packaged.is_file():
-        return load_mission(str(packaged))       # a packaged mission, named in the log
+    packaged = packaged_mission_path(name) if isinstance(name, str) else None
+    if packaged is not None:
+        return load_mission(packaged)            # a packaged mission, named in the log
     return None

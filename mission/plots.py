@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from offboard_ctrl.controllers import CHANNELS
+from offboard_ctrl.mission_files import resolve_mission
 from offboard_ctrl.waypoints import MissionError, MissionPlan
 
 from .logs import LogError, read_controller, read_groundtruth, read_meta, read_mission, theta_norms
@@ -292,7 +293,6 @@ def add_parser(sub):
 
 
 def cmd_plot(args) -> int:
-    from .compare import resolve_mission
     try:
         plan = resolve_mission(args.mission) if args.mission else None
         labels = [s.strip() for s in args.labels.split(",")] if args.labels else None

@@ -21,7 +21,6 @@ import dataclasses
 import datetime
 import os
 import platform
-import re
 import shlex
 import shutil
 import sys
@@ -32,29 +31,50 @@ from pathlib import Path
 import numpy as np
 import scipy
 
-from offboard_ctrl import controllers as ctrl_module
-from offboard_ctrl import rbf as rbf_module
-from offboard_ctrl.config import CONTROLLERS, ControllerConfig
-from offboard_ctrl.waypoints import load_mission
+from offboard_ctrl.config import ControllerConfig
+from offboard_ctrl.kinds import ControllerKind
+from offboard_ctrl.mission_files import resolve_mission
 from sitl_plant.config import PlantConfig
 
 from . import compare as cmp
 from . import experiments as ex
 from .inprocess import training_seed
 from .logs import flight_dir, read_groundtruth
+from .statistics import reduction_pct
 
 TITLES = {"hover": "Table 1: hovering at [1, -1, 2]", "square": "Table 2: square trajectory"}
 ACTIVATIONS = {
     "paper": "exp(-\\|e - mu\\| / eta), Eq. (31) as printed (the norm, not its square, and no factor 2)",
     "gaussian": "exp(-\\|e - mu\\|^2 / (2 eta^2)), the usual Gaussian (not the paper's Eq. (31) as printed)",
 }
+# The words the report prints for each adaptation law, each fidelity and the measurement: data, kept beside the
+# code they describe in offboard_ctrl/rbf.py, sitl_plant/plant.py and offboard_ctrl/controllers.py; a law or
+# fidelity missing here is named with a pointer to its module.
 ADAPTATIONS = {
     "paper": "Eq. (36) as printed, Theta' = lambda S e^T P B, integrated by explicit Euler at the control step, "
              "with nothing (no leakage, dead zone or projection) bounding Theta",
+    "sigma": "Theta' = lambda (S eP - sigma Theta); sigma-modification, Ioannou & Kokotovic 1983 (offboard_ctrl/rbf.py)",
+    "emod": "Theta' = lambda (S eP - emod_gain |eP| Theta); e-modification, Narendra & Annaswamy 1987 "
+            "(offboard_ctrl/rbf.py)",
+    "projection": "Theta' = lambda S eP, projected onto ||Theta|| <= theta_max (simple radial projection: the discrete "
+                  "update is mapped to the nearest point of the ball, Theta <- theta_max Theta/||Theta||) "
+                  "(offboard_ctrl/rbf.py)",
+    "deadzone": "Theta' = lambda S eP if ||e||_P = sqrt(e^T P e) > deadzone_e, else 0; Peterson & Narendra 1982 "
+                "(offboard_ctrl/rbf.py)",
 }
 FIDELITIES = {
     "paper": "the paper's model, Eqs. (1)-(7)",
+    "rigid_body": "Fidelity `rigid_body` (PlantConfig.fidelity; sitl_plant.rigid_body): the same public API over a "
+                  "quaternion rigid body with four rotors. The wind acts through linear body drag on the air-relative "
+                  "velocity (rotors.body_drag_n_s_m of the vehicle file; the wind config's drag_n_s_m is the paper "
+                  "fidelity's), plus the config's constant and sine test forces; `wind.state.force_zup_n` is that "
+                  "whole aerodynamic force (+ test forces): not zero in still air, since it also damps the vehicle's "
+                  "own motion (sitl_plant/plant.py)",
 }
+MEASUREMENT = ("q, q'  : measured position and velocity; q''    : measured acceleration R f - g e_z (accelerometer); "
+               "q'''   : model jerk (r3' zeta + r3 xi)/m plus a dirty derivative s/(tau s + 1) of the residual "
+               "r = (accelerometer - model acceleration r3 u1/m): so the observer can see a force. "
+               "(offboard_ctrl/controllers.py; tau = {tau:g} s, observer.jerk_filter_time_constant_s)")
 STANDARD_RBF_FIELDS = {"activation", "adaptation", "lambda_xyz", "lambda_psi", "q_diag_xyz", "q_diag_psi", "neurons",
                        "kmeans_seed_offset", "width_floor"}
 
@@ -98,20 +118,20 @@ def run_all(plans: dict, seeds, couplings, fidelities, plant_cfg: PlantConfig, v
                 groups = cmp.batch_groups(len(rest), max(1, workers // n_configs))
                 per_task = len(rest) / groups
                 if cmp.choose_engine(engine, cfg, ctrl_cfg, seeds_per_worker=per_task) == "batch" and rest:
-                    all_jobs += cmp.build_jobs(plan, [trajectory_seed], CONTROLLERS, cfg, vehicle, ctrl_cfg,
+                    all_jobs += cmp.build_jobs(plan, [trajectory_seed], tuple(ControllerKind), cfg, vehicle, ctrl_cfg,
                                                ctrl_vehicle, ex.axes_of(exp), tag, Path(log_root) / tag,
                                                (trajectory_seed,), floor=False)
-                    all_jobs += cmp.build_batch_tasks(plan, rest, CONTROLLERS, cfg, vehicle, ctrl_cfg, ctrl_vehicle,
+                    all_jobs += cmp.build_batch_tasks(plan, rest, tuple(ControllerKind), cfg, vehicle, ctrl_cfg, ctrl_vehicle,
                                                       ex.axes_of(exp), groups=groups, tag=tag, floor_seed=seeds[0])
                 else:
-                    all_jobs += cmp.build_jobs(plan, seeds, CONTROLLERS, cfg, vehicle, ctrl_cfg, ctrl_vehicle,
+                    all_jobs += cmp.build_jobs(plan, seeds, tuple(ControllerKind), cfg, vehicle, ctrl_cfg, ctrl_vehicle,
                                                ex.axes_of(exp), tag, Path(log_root) / tag, (trajectory_seed,))
     results = cmp.run_jobs(all_jobs, executor, jobs, progress, chunksize)
     out = {}
     for coupling, fidelity, exp, cfg in keys:
         tag = tag_of(coupling, fidelity, exp)
         rs = [r for r in results if r["tag"] == tag]
-        out[(coupling, fidelity, exp)] = cmp.analyze(rs, CONTROLLERS, None, ex.axes_of(exp),
+        out[(coupling, fidelity, exp)] = cmp.analyze(rs, tuple(ControllerKind), None, ex.axes_of(exp),
                                                      cmp.config_meta(plans[exp], cfg, ctrl_cfg))
     return out, skipped
 
@@ -153,7 +173,7 @@ def reduction_table(exp: str, analyses: dict, configs) -> list:
     axes = ex.axes_of(exp)
     p = ex.PAPER[exp]
     rows = [["paper", "SF-iDOBC (of the means)",
-             *[cmp.num(ex.reduction_pct(p["SF-DOBC"][a], p["SF-iDOBC"][a])) for a in axes]]]
+             *[cmp.num(reduction_pct(p["SF-DOBC"][a], p["SF-iDOBC"][a])) for a in axes]]]
     for coupling, fidelity in configs:
         a = analyses[(coupling, fidelity, exp)]
         for c, r in a["reduction_pct"].items():
@@ -186,29 +206,13 @@ def weights_table(exp: str, analyses: dict, configs) -> list:
 
 
 def measurement_text(ctrl_cfg: ControllerConfig) -> str:
-    """How the controller builds w, taken from offboard_ctrl.controllers' own docstring, with tau from the config."""
-    doc = (ctrl_module.__doc__ or "").splitlines()
-    start = next((i for i, ln in enumerate(doc) if ln.strip().startswith("q, q'")), None)
-    stop = next((i for i, ln in enumerate(doc) if ln.strip().startswith("Observer")), None)
-    tau = ctrl_cfg.observer.jerk_filter_time_constant_s
-    if start is not None and stop is not None and stop > start:
-        body = " ".join(ln.strip() for ln in doc[start:stop])
-        return f"{body} (offboard_ctrl/controllers.py; tau = {tau:g} s, observer.jerk_filter_time_constant_s)"
-    return (f"position, velocity, accelerometer acceleration and model jerk plus a dirty derivative (tau = {tau:g} s) "
-            f"of the accelerometer residual")
+    """How the controller builds w (MEASUREMENT), with tau from the config."""
+    return MEASUREMENT.format(tau=ctrl_cfg.observer.jerk_filter_time_constant_s)
 
 
 def fidelity_text(fidelity: str) -> str:
-    """Fixed words for the paper's model, else the plant's own paragraph on that fidelity (sitl_plant.plant)."""
-    if fidelity in FIDELITIES:
-        return FIDELITIES[fidelity]
-    from sitl_plant import plant as plant_module
-    for para in (plant_module.__doc__ or "").split("\n\n"):
-        if para.lstrip().startswith(f"Fidelity `{fidelity}`"):
-            sentences = re.split(r"(?<=[a-z)])\. (?=[A-Z`])", " ".join(para.split()))
-            keep = [sentences[0]] + [x for x in sentences[1:] if "wind" in x.lower()]
-            return ". ".join(x.rstrip(".") for x in keep) + " (sitl_plant/plant.py)"
-    return f"sitl_plant fidelity {fidelity}"
+    """The words for a plant fidelity (FIDELITIES)."""
+    return FIDELITIES.get(fidelity, f"sitl_plant fidelity {fidelity}")
 
 
 def rbf_extras(ctrl_cfg: ControllerConfig) -> str:
@@ -226,21 +230,9 @@ def rbf_extras(ctrl_cfg: ControllerConfig) -> str:
 
 
 def adaptation_text(ctrl_cfg: ControllerConfig) -> str:
-    """The selected law: fixed words for the paper's Eq. (36), else its line in offboard_ctrl.rbf's docstring."""
+    """The words for the selected adaptation law (ADAPTATIONS)."""
     law = ctrl_cfg.rbf.adaptation
-    if law in ADAPTATIONS:
-        return ADAPTATIONS[law]
-    doc = (rbf_module.__doc__ or "").splitlines()
-    for i, ln in enumerate(doc):
-        if ln.strip().startswith(law + " "):
-            indent = len(ln) - len(ln.lstrip())
-            body = [ln.strip()[len(law):].strip()]
-            for nxt in doc[i + 1:]:
-                if not nxt.strip() or len(nxt) - len(nxt.lstrip()) <= indent:
-                    break
-                body.append(nxt.strip())
-            return re.sub(r"\s{2,}", "; ", " ".join(body)) + " (offboard_ctrl/rbf.py)"
-    return f"'{law}' (see offboard_ctrl/rbf.py)"
+    return ADAPTATIONS.get(law, f"'{law}' (see offboard_ctrl/rbf.py)")
 
 
 def loop_poles(k) -> str:
@@ -306,7 +298,7 @@ def explanations(analyses: dict, configs, plans: dict, plant_cfg: PlantConfig, c
             a = analyses[(coupling, fidelity, exp)]
             sf, dobc = a["iae"]["SF"], a["iae"]["SF-DOBC"]
             meas.append(f"{exp}: reduction of the mean IAE from SF to SF-DOBC (negative: SF-DOBC worse) " + ", ".join(
-                f"{ax} {cmp.num(ex.reduction_pct(sf[ax]['mean'], dobc[ax]['mean']))} %" for ax in a["axes"]))
+                f"{ax} {cmp.num(reduction_pct(sf[ax]['mean'], dobc[ax]['mean']))} %" for ax in a["axes"]))
         L.append(f"- **Coupling {coupling}, fidelity {fidelity}** ({fidelity_text(fidelity)}): "
                  f"{text}. Measured: " + "; ".join(meas) + ".")
     act = ACTIVATIONS.get(rb.activation, f"'{rb.activation}' (see offboard_ctrl/rbf.py)")
@@ -352,7 +344,7 @@ def explanations(analyses: dict, configs, plans: dict, plant_cfg: PlantConfig, c
                 bits.append(f"{coupling} / {fidelity}: " + ", ".join(
                     f"{ax} {cmp.num(r[ax]['of_means'])} %" for ax in ex.axes_of(exp)))
         L.append(f"- **SF-iDOBC against SF-DOBC, {exp}.** The paper reports reductions of the mean IAE of "
-                 + ", ".join(f"{ax} {ex.reduction_pct(p['SF-DOBC'][ax], p['SF-iDOBC'][ax]):.1f} %" for ax in ex.axes_of(exp))
+                 + ", ".join(f"{ax} {reduction_pct(p['SF-DOBC'][ax], p['SF-iDOBC'][ax]):.1f} %" for ax in ex.axes_of(exp))
                  + "; here " + "; ".join(bits) + ". The per-seed paired reductions and their 95 % intervals are in "
                  "the reduction table above: an interval that contains 0 means no difference was resolved.")
     return L
@@ -360,7 +352,7 @@ def explanations(analyses: dict, configs, plans: dict, plant_cfg: PlantConfig, c
 
 def setup_lines(plans: dict, seeds, plant_cfg: PlantConfig, ctrl_cfg: ControllerConfig, couplings, fidelities) -> list:
     g, ob, rb, gd = ctrl_cfg.gains, ctrl_cfg.observer, ctrl_cfg.rbf, ctrl_cfg.guard
-    L = [f"- Seeds {cmp.seeds_text(seeds)}; controllers {', '.join(CONTROLLERS)}; couplings {', '.join(couplings)}; "
+    L = [f"- Seeds {cmp.seeds_text(seeds)}; controllers {', '.join(ControllerKind.names())}; couplings {', '.join(couplings)}; "
          f"fidelities {', '.join(fidelities)}."]
     for exp, plan in plans.items():
         L.append(f"- Mission {exp} ({plan.name}): {plan.duration_s:g} s from {list(plan.start_pos_m)} (z-up, m), "
@@ -488,7 +480,7 @@ def cmd_report(args) -> int:
         print(f"sitl-mission report: {exc}", file=sys.stderr)
         return 2
     overrides = dict(args.mission)
-    plans = {e: (load_mission(overrides[e]) if e in overrides else ex.packaged_mission(e)) for e in args.experiments}
+    plans = {e: resolve_mission(overrides.get(e, e)) for e in args.experiments}
     plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = cmp.load_configs(args.plant_config, args.controller_config)
     tseed = args.trajectory_seed if args.trajectory_seed is not None else args.seeds[0]
     if tseed not in args.seeds:
@@ -516,8 +508,8 @@ def cmd_report(args) -> int:
             name = f"box_{e}_{c}_{fi}.png"
             boxplot(a, fig_dir / name, f"IAE over {len(a['seeds'])} seeds: {e}, {config_label(c, fi)}", args.dpi)
             figures[("box", c, fi, e)] = f"{rel}/{name}"
-            dirs = [flight_dir(log_root / tag_of(c, fi, e), k, tseed) for k in CONTROLLERS]
-            paths = plot_flights(dirs, fig_dir, CONTROLLERS, plans[e], args.dpi, prefix=f"{e}_{c}_{fi}_")
+            dirs = [flight_dir(log_root / tag_of(c, fi, e), k, tseed) for k in ControllerKind]
+            paths = plot_flights(dirs, fig_dir, tuple(ControllerKind), plans[e], args.dpi, prefix=f"{e}_{c}_{fi}_")
             figures[("flight", c, fi, e)] = [f"{rel}/{Path(p).name}" for p in paths]
         c0, f0 = next(iter(analyses))[:2]
         wind = {e: wind_stats(log_root, tag_of(c0, f0, e), tseed) for e in plans}

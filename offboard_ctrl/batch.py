@@ -21,8 +21,8 @@ import numpy as np
 
 from . import rbf
 from .config import ControllerConfig, VehicleModel
+from .kinds import ControllerKind
 
-KINDS = ("SF", "SF-DOBC", "SF-iDOBC")
 
 
 def to_paper_frame(meas):
@@ -87,15 +87,12 @@ def _det3(c1, c2, c3):
 
 
 class ControllerBatch:
-    """FeedbackLinearizingController for B members: `kinds[b]` in KINDS, `centres[b]` an RbfCentres (SF-iDOBC)."""
+    """FeedbackLinearizingController for B members: `kinds[b]` a ControllerKind (or its name), `centres[b]` an RbfCentres (SF-iDOBC)."""
 
     def __init__(self, cfg: ControllerConfig, vehicle: VehicleModel, kinds, centres=None,
                  nominal_rate_hz: float = 500.0, frame_dt_s: float | None = None, track_error=False):
-        kinds = list(kinds)
+        kinds = [ControllerKind.parse(k) for k in kinds]
         b = len(kinds)
-        for k in kinds:
-            if k not in KINDS:
-                raise ValueError(f"unknown controller {k!r}")
         self.cfg, self.n = cfg, b
         self.mass, self.ix, self.iy, self.iz = (vehicle.mass_kg, vehicle.inertia_kg_m2.x, vehicle.inertia_kg_m2.y,
                                                 vehicle.inertia_kg_m2.z)
@@ -103,8 +100,8 @@ class ControllerBatch:
         self.nominal_dt_s = 1.0 / nominal_rate_hz
         self.dt_s = frame_dt_s if frame_dt_s is not None else self.nominal_dt_s
         self.min_cos_tilt = math.cos(math.radians(cfg.guard.max_tilt_deg))
-        self.observer = np.array([k != "SF" for k in kinds], float)
-        self.rbf_mask = np.array([k == "SF-iDOBC" for k in kinds])
+        self.observer = np.array([k.has_observer for k in kinds], float)
+        self.rbf_mask = np.array([k.has_rbf for k in kinds])
         self.has_rbf = bool(self.rbf_mask.any())
         self.law = cfg.rbf.adaptation
         self.law_param = cfg.rbf.law_parameter() if self.law != "paper" else None
@@ -118,7 +115,7 @@ class ControllerBatch:
             self.norm_c_xyz = cfg.rbf.step_normalization / rbf.critical_step_gain(g.k_xyz, cfg.rbf.q_diag_xyz)
             self.norm_c_psi = cfg.rbf.step_normalization / rbf.critical_step_gain(g.k_psi, cfg.rbf.q_diag_psi)
         if self.has_rbf:
-            if centres is None or any(c is None for k, c in zip(kinds, centres) if k == "SF-iDOBC"):
+            if centres is None or any(c is None for k, c in zip(kinds, centres) if k.has_rbf):
                 raise ValueError("SF-iDOBC needs RBF centres (train them with k-means, see README)")
             self._load_centres(kinds, centres)
         self.track_error = bool(track_error) or self.has_rbf
@@ -130,7 +127,7 @@ class ControllerBatch:
     def _load_centres(self, kinds, centres):
         """Centres (L, 4, 3, B) / (L, 2, B) and widths (L, 3, B) / (L, B); members without an RBF get a dummy
         unit set (their weights stay 0: the update is masked)."""
-        sizes = {len(c.centres[ch]) for k, c in zip(kinds, centres) if k == "SF-iDOBC" for ch in c.centres}
+        sizes = {len(c.centres[ch]) for k, c in zip(kinds, centres) if k.has_rbf for ch in c.centres}
         if len(sizes) != 1:
             raise ValueError("ControllerBatch: every channel of every member needs the same number of neurons")
         n_l = sizes.pop()
@@ -140,7 +137,7 @@ class ControllerBatch:
         self.c_psi = np.zeros((n_l, 2, b))
         self.w_psi = np.ones((n_l, b))
         for j, (k, c) in enumerate(zip(kinds, centres)):
-            if k != "SF-iDOBC":
+            if not k.has_rbf:
                 continue
             for i, ch in enumerate("xyz"):
                 self.c_xyz[:, :, i, j] = np.asarray(c.centres[ch], float)

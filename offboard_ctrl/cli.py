@@ -19,12 +19,14 @@ from pathlib import Path
 
 import yaml
 
-from .config import CONTROLLERS, ConfigError, load_controller_config, load_vehicle_model
+from .config import ConfigError, load_controller_config, load_vehicle_model
 from .controllers import FeedbackLinearizingController, RbfCentres
+from .kinds import ControllerKind
 from .links import SitlActuatorLink
 from .process import EXIT_USAGE, ControllerProcess, LoopOptions, RunLog
 from .transport import UdpTransport
-from .waypoints import MissionError, load_mission
+from .mission_files import resolve_mission
+from .waypoints import MissionError
 
 PROG = "offboard-ctrl"
 
@@ -37,8 +39,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=PROG, description="Offboard feedback-linearizing quadrotor controller "
                                 "(SF / SF-DOBC / SF-iDOBC) for a MAVLink vehicle over UDP.")
     p.add_argument("--config", help="controller YAML (default: the packaged controller.yaml)")
-    p.add_argument("--mission", required=True, help="mission file: YAML or QGC WPL 110")
-    p.add_argument("--controller", choices=CONTROLLERS, help="override the config's controller")
+    p.add_argument("--mission", required=True, help="mission file (YAML or QGC WPL 110) or a packaged mission: "
+                   "hover, square, square.waypoints")
+    p.add_argument("--controller", choices=ControllerKind.names(), help="override the config's controller")
     p.add_argument("--centres", help="RBF centres YAML (keys x, y, z, psi: {centres, widths}); SF-iDOBC needs it")
     p.add_argument("--listen-port", type=int, default=14540, help="UDP port to receive telemetry on (14540)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (127.0.0.1)")
@@ -106,12 +109,12 @@ def setup(args):
     """Everything that can fail because of the user's input, before the loop starts."""
     cfg = load_controller_config(args.config)
     vehicle = load_vehicle_model(vehicle_path(args.config, cfg.vehicle))
-    kind = args.controller or cfg.controller
+    kind = ControllerKind.parse(args.controller or cfg.controller)
     centres = load_centres(args.centres) if args.centres else None
-    if kind == "SF-iDOBC" and centres is None:
+    if kind.has_rbf and centres is None:
         raise UsageError("SF-iDOBC needs --centres FILE (RBF centres from the k-means training flight, "
                          "a YAML mapping x, y, z, psi -> {centres, widths})")
-    plan = load_mission(args.mission)
+    plan = resolve_mission(args.mission)
     if args.peer_timeout_s <= 0 or args.nominal_rate_hz <= 0:
         raise UsageError("--peer-timeout-s and --nominal-rate-hz must be positive")
     if not 0.0 <= args.spin_wait_wall_s <= 0.05:        # also false for NaN

@@ -10,9 +10,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Literal
 
+from .kinds import ControllerKind
 from .yamlconfig import ConfigError, build, load_yaml
 
-CONTROLLERS = ("SF", "SF-DOBC", "SF-iDOBC")
+CONTROLLER_NAMES = ControllerKind.names()     # the Literal of ControllerConfig.controller
 
 
 @dataclass(frozen=True)
@@ -134,7 +135,7 @@ class GuardConfig:
 @dataclass(frozen=True)
 class ControllerConfig:
     vehicle: str
-    controller: Literal["SF", "SF-DOBC", "SF-iDOBC"]
+    controller: Literal[CONTROLLER_NAMES]
     gains: Gains
     observer: ObserverConfig
     rbf: RbfConfig
@@ -155,5 +156,5 @@ def load_controller_config(path: str | Path | None = None) -> ControllerConfig:
     return build(ControllerConfig, load_yaml(path), str(path))
 
 
-__all__ = ["CONTROLLERS", "ConfigError", "ControllerConfig", "VehicleModel", "load_controller_config",
+__all__ = ["ConfigError", "ControllerConfig", "VehicleModel", "load_controller_config",
            "load_vehicle_model", "default_path"]

@@ -27,6 +27,7 @@ from scipy.linalg import expm
 
 from . import rbf
 from .config import ControllerConfig, VehicleModel
+from .kinds import ControllerKind
 from .linearization import Airframe, output_derivatives, solve, thrust_axis_terms
 from .measurement import Measurement, to_paper_frame
 
@@ -102,13 +103,11 @@ class FeedbackLinearizingController:
     def __init__(self, cfg: ControllerConfig, vehicle: VehicleModel, kind: str | None = None,
                  centres: RbfCentres | None = None, nominal_rate_hz: float = 500.0, track_error: bool = False):
         """`track_error` runs the reference model (27) and keeps e = w - w_m for any kind (k-means Step 1)."""
-        self.kind = kind or cfg.controller
-        if self.kind not in ("SF", "SF-DOBC", "SF-iDOBC"):
-            raise ValueError(f"unknown controller {self.kind!r}")
-        if self.kind == "SF-iDOBC" and centres is None:
+        self.kind = ControllerKind.parse(kind or cfg.controller)
+        if self.kind.has_rbf and centres is None:
             raise ValueError("SF-iDOBC needs RBF centres (train them with k-means, see README)")
         self.cfg, self.vehicle, self.centres = cfg, vehicle, centres
-        self.track_error = track_error or self.kind == "SF-iDOBC"
+        self.track_error = track_error or self.kind.has_rbf
         self.air = Airframe(vehicle.mass_kg, vehicle.inertia_kg_m2.x, vehicle.inertia_kg_m2.y,
                             vehicle.inertia_kg_m2.z, vehicle.gravity_m_s2)
         self.nominal_dt_s = 1.0 / nominal_rate_hz
@@ -121,8 +120,8 @@ class FeedbackLinearizingController:
             self._p_b[ch] = [float(x) for x in p[:, -1]]   # P B: the last column of P
             if cfg.rbf.adaptation != "paper":              # robust laws: normalised step, c = kappa / g_crit
                 self._norm_c[ch] = cfg.rbf.step_normalization / rbf.critical_step_gain(k, q)
-        self._observer = self.kind != "SF"             # d_hat: SF-DOBC and SF-iDOBC
-        self._adaptive = self.kind == "SF-iDOBC"       # RBF compensator v_nn
+        self._observer = self.kind.has_observer       # d_hat: SF-DOBC and SF-iDOBC
+        self._adaptive = self.kind.has_rbf            # RBF compensator v_nn
         self._min_thrust_n = cfg.guard.min_thrust_n
         self._jerk_tau_s = cfg.observer.jerk_filter_time_constant_s
         self._law = cfg.rbf.adaptation

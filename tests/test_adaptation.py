@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 import yaml
 
-from mission.experiments import extended, packaged_mission, weight_growth
+from mission.experiments import extended, weight_growth
 from mission.inprocess import fly, train_centres
 from offboard_ctrl import rbf
 from offboard_ctrl.config import ConfigError, default_path, load_controller_config, load_vehicle_model
 from offboard_ctrl.controllers import CHANNELS, FeedbackLinearizingController, RbfCentres
+from offboard_ctrl.mission_files import resolve_mission
 from sitl_plant.config import load_plant_config, load_vehicle
 
 PLANT = load_plant_config()
@@ -190,7 +191,7 @@ def test_normalised_step_of_the_robust_laws_is_stable_where_the_paper_step_is_no
 @pytest.fixture(scope="module")
 def light():
     cfg = PLANT.with_wind("light")
-    plan = packaged_mission("hover")
+    plan = resolve_mission("hover")
     return cfg, plan, train_centres(cfg, VEH, CTRL, CVEH, plan, 1)
 
 
@@ -215,7 +216,7 @@ def test_each_law_in_its_limit_is_the_paper_law_bit_for_bit(light, law, limit):
 @pytest.fixture(scope="module")
 def moderate():
     cfg = PLANT.with_wind("moderate")          # force coupling (the packaged default), Dryden moderate
-    plan = extended(packaged_mission("hover"), 60.0)
+    plan = extended(resolve_mission("hover"), 60.0)
     cen = train_centres(cfg, VEH, CTRL, CVEH, plan, 1)
     flights = {law: fly(cfg, VEH, law_cfg(law), CVEH, "SF-iDOBC", plan, 1, centres=cen, record_errors=True)
                for law in ("paper", "sigma", "emod", "projection")}

@@ -16,17 +16,19 @@ import pytest
 
 from mission import compare as cmp
 from mission.batch import Member, fly_batch, run_batch_task, train_centres_batch
-from mission.experiments import load_configs, packaged_mission, weight_growth
+from mission.experiments import load_configs, weight_growth
 from mission.inprocess import fly, start_state, train_centres, with_turbulence, wire_measurement
 from mission.metrics import iae_per_axis
 from offboard_ctrl.batch import ControllerBatch
 from offboard_ctrl.controllers import FeedbackLinearizingController, Reference
+from offboard_ctrl.kinds import ControllerKind
+from offboard_ctrl.mission_files import resolve_mission
 from sitl_plant.batch import PlantBatch, WindBatch, telemetry_fields, unsupported_reason
 from sitl_plant.plant import PlantSim
 from sitl_plant.telemetry import fields_from_sensors
 
 REL, ABS = 1e-6, 1e-9
-KINDS = ("SF", "SF-DOBC", "SF-iDOBC")
+KINDS = tuple(ControllerKind)
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +42,7 @@ def close(a, b):
 
 def short(name: str, seconds: float):
     """The packaged mission cut at `seconds` (the waypoint windows up to then; CI time)."""
-    plan = packaged_mission(name)
+    plan = resolve_mission(name)
     wps, t = [], 0.0
     for w in plan.waypoints:
         wps.append(replace(w, hold_s=min(w.hold_s, seconds - t)))
@@ -58,7 +60,7 @@ def test_wind_batch_is_the_scalar_wind_model_bit_for_bit(configs):
                    sine_force_frequency_hz=0.5)
     cfgs, seeds = [light, light, sine], [3, 4, 5]
     wb = WindBatch(cfgs, seeds, 5.0, 1e-3, 1000, block=64)     # small blocks: the refill path runs
-    sims = [PlantSim(replace(plant_cfg, wind=c), configs[1], start_state(packaged_mission("square")), s)
+    sims = [PlantSim(replace(plant_cfg, wind=c), configs[1], start_state(resolve_mission("square")), s)
             for c, s in zip(cfgs, seeds)]
     for _ in range(300):
         want = np.array([s.wind.state.force_zup_n for s in sims]).T
@@ -75,7 +77,7 @@ def test_plant_batch_matches_plantsim_with_imu_noise(configs):
     cfg = replace(with_turbulence(plant_cfg, "moderate", "force"),
                   imu=replace(plant_cfg.imu, accel_noise_std_m_s2=0.05, gyro_noise_std_rad_s=0.01,
                               accel_bias_frd_m_s2=(0.02, 0.0, -0.01)))
-    start = start_state(packaged_mission("hover"))
+    start = start_state(resolve_mission("hover"))
     seeds = [7, 8]
     wb = WindBatch([cfg.wind] * 2, seeds, start[2], 1e-3, 1000)
     pb = PlantBatch(cfg, vehicle, start, wb, [0, 1], imu_seeds=seeds)
@@ -101,7 +103,7 @@ def test_plant_batch_matches_plantsim_with_imu_noise(configs):
 
 def test_telemetry_fields_match_the_scalar_encoder(configs):
     plant_cfg, vehicle = with_turbulence(configs[0], "light", "force"), configs[1]
-    start = start_state(packaged_mission("hover"))
+    start = start_state(resolve_mission("hover"))
     sim = PlantSim(plant_cfg, vehicle, start, 1)
     wb = WindBatch([plant_cfg.wind], [1], start[2], 1e-3, 1000)
     pb = PlantBatch(plant_cfg, vehicle, start, wb, [0])
@@ -181,7 +183,7 @@ def test_non_finite_telemetry_holds_that_member_for_good(configs):
     """A member with a non-finite frame gets the hover setpoint from then on (in-process, a non-finite state never
     recovers); the other members are untouched: they equal a batch without the bad member."""
     plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = configs
-    start = start_state(packaged_mission("hover"))
+    start = start_state(resolve_mission("hover"))
     pb = PlantBatch(plant_cfg, vehicle, start, WindBatch([plant_cfg.wind], [1], start[2], 1e-3, 1000), [0])
     meas = np.repeat(telemetry_fields(pb.sensors()).astype(np.float32).astype(float), 2, axis=1)
     two = ControllerBatch(ctrl_cfg, ctrl_vehicle, ["SF-DOBC", "SF-DOBC"], frame_dt_s=0.002)

@@ -12,10 +12,14 @@ import pytest
 from scipy import stats
 
 from mission import compare as cmp
+from mission import executors
+from mission import statistics as st
 from mission.cli import main
 from mission.inprocess import fly, train_centres
 from mission.logs import flight_dir, read_controller, read_groundtruth, write_flight
 from mission.metrics import iae_per_axis
+from offboard_ctrl.kinds import ControllerKind
+from offboard_ctrl.mission_files import resolve_mission
 from offboard_ctrl.waypoints import load_mission
 from sitl_plant.groundtruth import COLUMNS
 
@@ -46,7 +50,7 @@ def logged_run(mission_file, configs, tmp_path_factory):
     """Seeds 1 and 2, all three controllers, logs written (serial: this process)."""
     root = tmp_path_factory.mktemp("logs")
     plan = load_mission(mission_file)
-    jobs = cmp.build_jobs(plan, [1, 2], cmp.CONTROLLERS, *configs, log_dir=root)
+    jobs = cmp.build_jobs(plan, [1, 2], tuple(ControllerKind), *configs, log_dir=root)
     results = cmp.run_jobs(jobs, None)
     return plan, root, results
 
@@ -55,7 +59,7 @@ def logged_run(mission_file, configs, tmp_path_factory):
 
 def test_confidence_interval_is_students_t_as_scipy_computes_it():
     x = np.array([1.0, 2.0, 3.0, 4.0, 5.0])
-    s = cmp.mean_ci(x)
+    s = st.mean_ci(x)
     lo, hi = stats.t.interval(0.95, len(x) - 1, loc=x.mean(), scale=stats.sem(x))
     assert s["mean"] == 3.0
     assert s["std"] == pytest.approx(math.sqrt(2.5), rel=1e-15)
@@ -64,19 +68,19 @@ def test_confidence_interval_is_students_t_as_scipy_computes_it():
 
 
 def test_confidence_interval_of_one_value_is_undefined_and_nans_are_ignored():
-    s = cmp.mean_ci([2.0])
+    s = st.mean_ci([2.0])
     assert s["mean"] == 2.0 and math.isnan(s["std"]) and all(math.isnan(v) for v in s["ci95"])
-    assert cmp.mean_ci([1.0, np.nan, 3.0])["mean"] == 2.0
+    assert st.mean_ci([1.0, np.nan, 3.0])["mean"] == 2.0
 
 
 def test_paired_reduction_per_seed():
-    r = cmp.paired_reduction_pct([2.0, 4.0, 0.0], [1.0, 5.0, 1.0])
+    r = st.paired_reduction_pct([2.0, 4.0, 0.0], [1.0, 5.0, 1.0])
     assert r[:2].tolist() == [50.0, -25.0]
     assert math.isnan(r[2])
 
 
 def test_win_shares_split_exact_ties():
-    shares = cmp.win_shares({"A": [1.0, 2.0, 3.0, 1.0], "B": [2.0, 1.0, 3.0, 1.0], "C": [3.0, 3.0, 3.0, 5.0]})
+    shares = st.win_shares({"A": [1.0, 2.0, 3.0, 1.0], "B": [2.0, 1.0, 3.0, 1.0], "C": [3.0, 3.0, 3.0, 5.0]})
     assert shares == pytest.approx({"A": (1 + 0 + 1 / 3 + 0.5) / 4, "B": (0 + 1 + 1 / 3 + 0.5) / 4, "C": (1 / 3) / 4})
     assert sum(shares.values()) == pytest.approx(1.0)
 
@@ -85,7 +89,7 @@ def _fake(seed, sf, dobc, idobc, growing=False):
     w = {"final": 9.0 if growing else 0.5, "max": 9.0, "growing": growing}
     return {"role": "seed", "tag": "", "seed": seed, "wind_mismatch_m_s": 0.0,
             "iae": {"SF": {"x": sf}, "SF-DOBC": {"x": dobc}, "SF-iDOBC": {"x": idobc}},
-            "weights": {"x": w}, "held": dict.fromkeys(cmp.CONTROLLERS, 0), "guarded": dict.fromkeys(cmp.CONTROLLERS, 0)}
+            "weights": {"x": w}, "held": dict.fromkeys(tuple(ControllerKind), 0), "guarded": dict.fromkeys(tuple(ControllerKind), 0)}
 
 
 def test_analysis_of_a_constructed_result_set():
@@ -112,7 +116,7 @@ def test_analysis_of_a_constructed_result_set():
 
 def test_default_axes_include_psi_only_for_a_heading_change(mission_file):
     assert cmp.default_axes(load_mission(mission_file)) == ("x", "y", "z", "psi")
-    assert cmp.default_axes(cmp.resolve_mission("square")) == ("x", "y", "z")
+    assert cmp.default_axes(resolve_mission("square")) == ("x", "y", "z")
 
 
 # -- pairing --------------------------------------------------------------------------------------------------
@@ -120,18 +124,18 @@ def test_default_axes_include_psi_only_for_a_heading_change(mission_file):
 def test_paired_flights_share_the_wind_exactly_and_seeds_differ(logged_run):
     plan, root, results = logged_run
     wind = {(c, s): np.column_stack([read_groundtruth(flight_dir(root, c, s))[k] for k in WIND])
-            for c in cmp.CONTROLLERS for s in (1, 2)}
+            for c in tuple(ControllerKind) for s in (1, 2)}
     for s in (1, 2):
         assert np.abs(wind[("SF", s)]).max() > 0.01                        # there is wind
-        for c in cmp.CONTROLLERS[1:]:
+        for c in tuple(ControllerKind)[1:]:
             assert np.array_equal(wind[(c, s)], wind[("SF", s)])           # bit for bit
     assert not np.allclose(wind[("SF", 1)], wind[("SF", 2)])
     assert [r["wind_mismatch_m_s"] for r in results if r["role"] == "seed"] == [0.0, 0.0]
     # the controllers did fly differently, and the logs reproduce the job's IAE exactly
-    gt = {c: read_groundtruth(flight_dir(root, c, 1)) for c in cmp.CONTROLLERS}
+    gt = {c: read_groundtruth(flight_dir(root, c, 1)) for c in tuple(ControllerKind)}
     assert not np.array_equal(gt["SF"]["pos_n_m"], gt["SF-DOBC"]["pos_n_m"])
     seed1 = results[0]
-    for c in cmp.CONTROLLERS:
+    for c in tuple(ControllerKind):
         assert iae_per_axis(gt[c], plan) == seed1["iae"][c]
 
 
@@ -145,7 +149,7 @@ def test_compare_json_shape_in_a_process_pool(mission_file, capsys):
                       "no_wind_floor", "reduction_pct", "win_share", "weights", "held_steps", "guarded_steps",
                       "wind_mismatch_m_s", "warnings", "engine", "wall_time_s"}
     assert a["engine"] == "scalar"                 # auto: 1 seed per worker is too few for the batched engine
-    assert a["seeds"] == [1, 2] and a["controllers"] == list(cmp.CONTROLLERS) and a["baseline"] == "SF-DOBC"
+    assert a["seeds"] == [1, 2] and a["controllers"] == list(ControllerKind) and a["baseline"] == "SF-DOBC"
     assert a["axes"] == ["x", "y", "z", "psi"] and a["mission"] == "hover-short" and a["duration_s"] == 2.0
     assert a["config"] == {"coupling": "force", "fidelity": "paper", "wind": "light", "physics_rate_hz": 1000.0,
                            "frame_rate_hz": 500.0, "activation": "paper", "adaptation": "paper"}
@@ -184,24 +188,24 @@ def test_compare_text_and_bad_arguments(mission_file, capsys):
 # -- executors and progress -----------------------------------------------------------------------------------
 
 def test_executor_factory():
-    ex = cmp.make_executor("process", 2)
+    ex = executors.make_executor("process", 2)
     try:
         assert isinstance(ex, ProcessPoolExecutor)
         assert ex.submit(cmp.run_chunk, []).result() == []
     finally:
         ex.shutdown()
-    assert cmp.make_executor("serial").submit(sum, [1, 2]).result() == 3
+    assert executors.make_executor("serial").submit(sum, [1, 2]).result() == 3
     with pytest.raises(ValueError, match="unknown executor 'slurm': choose one of process, serial, dask, ray"):
-        cmp.make_executor("slurm", 2)
+        executors.make_executor("slurm", 2)
 
 
 def test_dask_and_ray_absent_are_one_line_install_hints(monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)       # import distributed -> ImportError
     monkeypatch.setitem(sys.modules, "ray", None)
     with pytest.raises(RuntimeError, match=r"pip install 'dask\[distributed\]'"):
-        cmp.make_executor("dask", 2)
+        executors.make_executor("dask", 2)
     with pytest.raises(RuntimeError, match=r"pip install 'ray'"):
-        cmp.make_executor("ray", 2)
+        executors.make_executor("ray", 2)
 
 
 def test_progress_bar_counts_elapsed_and_eta():

@@ -7,12 +7,12 @@ import pytest
 from scipy.integrate import trapezoid
 from scipy.linalg import expm
 
-from mission.experiments import packaged_mission
 from mission.inprocess import fly, train_centres
 from mission.metrics import iae_per_axis
 from offboard_ctrl import rbf
 from offboard_ctrl.config import load_controller_config, load_vehicle_model
 from offboard_ctrl.controllers import CHANNELS, FeedbackLinearizingController, RbfCentres
+from offboard_ctrl.mission_files import resolve_mission
 from sitl_plant.config import load_plant_config, load_vehicle
 
 PLANT = load_plant_config()
@@ -23,7 +23,7 @@ K = np.array(CTRL.gains.k_xyz)
 
 
 def _flight(kind, mission="square", cfg=PLANT, seed=1, centres=None, duration_s=None):
-    plan = packaged_mission(mission)
+    plan = resolve_mission(mission)
     return fly(cfg, VEH, CTRL, CVEH, kind, plan, seed, centres=centres, duration_s=duration_s), plan
 
 
@@ -66,9 +66,9 @@ Y_STEPS = [(0.0, 0.0), (13.0, -3.0), (29.0, 0.0)]
 
 @pytest.fixture(scope="module")
 def no_wind_square():
-    cen = train_centres(PLANT, VEH, CTRL, CVEH, packaged_mission("square"), 1)
+    cen = train_centres(PLANT, VEH, CTRL, CVEH, resolve_mission("square"), 1)
     return {k: iae_per_axis(_flight(k, centres=cen if k == "SF-iDOBC" else None)[0].log,
-                            packaged_mission("square"), include_psi=False) for k in ("SF", "SF-DOBC", "SF-iDOBC")}
+                            resolve_mission("square"), include_psi=False) for k in ("SF", "SF-DOBC", "SF-iDOBC")}
 
 
 def test_no_wind_all_controllers_identical_and_equal_to_the_linear_chain(no_wind_square):
@@ -90,7 +90,7 @@ def test_no_wind_square_approaches_the_continuous_time_value_as_the_step_shrinks
     y_ct = continuous_chain_iae(-1.0, Y_STEPS, 31.0)
     assert x_ct == pytest.approx(13.986, abs=0.001) and y_ct == pytest.approx(12.827, abs=0.001)
     fast = replace(PLANT, physics_rate_hz=2000.0, frame_rate_hz=2000.0)
-    iae = iae_per_axis(_flight("SF", cfg=fast)[0].log, packaged_mission("square"))
+    iae = iae_per_axis(_flight("SF", cfg=fast)[0].log, resolve_mission("square"))
     assert iae["x"] == pytest.approx(13.986, abs=0.005)
     assert iae["y"] == pytest.approx(12.827, abs=0.005)
 
@@ -126,7 +126,7 @@ def test_force_coupling_constant_force_no_steady_error_with_dobc():
 
 def test_observer_converges_to_a_constant_matched_disturbance():
     cfg = _const("matched", (0.3, 0.0, 0.0))
-    plan = packaged_mission("hover")
+    plan = resolve_mission("hover")
     from mission.inprocess import start_state, wire_measurement
     from offboard_ctrl.actuators import normalized_controls
     from offboard_ctrl.controllers import Reference
@@ -167,7 +167,7 @@ def test_dryden_force_coupling_dobc_is_not_sf():
 
 def test_reference_model_error_stays_zero_without_wind():
     # the ZOH-discretised reference model (27), started at w(0), tracks the flown square exactly
-    plan = packaged_mission("square")
+    plan = resolve_mission("square")
     f = fly(PLANT, VEH, CTRL, CVEH, "SF", plan, 1, record_errors=True)
     g = fly(PLANT.with_wind("light"), VEH, CTRL, CVEH, "SF", plan, 1, record_errors=True)
     for ch in ("x", "y", "z"):
@@ -237,7 +237,7 @@ def test_non_finite_measurement_holds_hover():
 
 
 def test_every_controller_meets_the_same_gusts_unless_advection_is_air_relative():
-    plan = packaged_mission("square")
+    plan = resolve_mission("square")
     gust = ("gust_u_m_s", "gust_v_m_s", "gust_w_m_s")
     for advection, same in (("mean_wind", True), ("air_relative", False)):
         cfg = replace(PLANT.with_wind("light"), wind=replace(PLANT.with_wind("light").wind, advection=advection))

@@ -11,12 +11,13 @@ import numpy as np
 import pytest
 import yaml
 
-from mission.experiments import packaged_mission
 from mission.inprocess import fly, train_centres
 from mission.launcher import SPIN_WAIT_S, LaunchError, Placement, fly_two_process, placement
 from mission.logs import read_groundtruth
 from mission.metrics import iae_per_axis
 from offboard_ctrl.config import load_controller_config, load_vehicle_model
+from offboard_ctrl.kinds import ControllerKind
+from offboard_ctrl.mission_files import resolve_mission
 from offboard_ctrl.waypoints import load_mission
 from sitl_plant.config import default_path, load_plant_config, load_vehicle
 
@@ -24,7 +25,7 @@ PLANT = load_plant_config()
 VEH = load_vehicle()
 CTRL = load_controller_config()
 CVEH = load_vehicle_model()
-CONTROLLERS = ("SF", "SF-DOBC", "SF-iDOBC")
+CONTROLLERS = ControllerKind.names()
 
 SHORT_HOVER = """name: short-hover
 frame: zup
@@ -65,7 +66,7 @@ def test_short_hover_two_processes_equals_in_process(kind, short_hover, tmp_path
 @pytest.mark.parametrize("kind", CONTROLLERS)
 def test_full_square_lockstep_matches_repro(kind, tmp_path):
     res = fly_two_process("square", kind, "lockstep", "light", None, 1, str(tmp_path / "run"))
-    plan = packaged_mission("square")
+    plan = resolve_mission("square")
     want = iae_per_axis(_inprocess(plan, kind, "light", 1).log, plan, include_psi=False)
     assert set(res["iae"]) == {"x", "y", "z"}
     for axis in "xyz":

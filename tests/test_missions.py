@@ -4,22 +4,21 @@ import math
 import numpy as np
 import pytest
 
-from mission.experiments import packaged_mission
 from mission.metrics import iae_per_axis
+from offboard_ctrl.mission_files import resolve_mission, resolve_mission_path
 from offboard_ctrl.waypoints import MissionError, load_mission, parse_mission
-from importlib import resources
 
 
 def test_square_yaml_and_qgc_wpl_agree():
-    a = packaged_mission("square")
-    b = load_mission(str(resources.files("mission") / "data" / "missions" / "square.waypoints"))
+    a = resolve_mission("square")
+    b = load_mission(resolve_mission_path("square.waypoints"))
     assert a.start_pos_m == b.start_pos_m == (-1.0, -1.0, 5.0)
     assert [w.pos_m for w in a.waypoints] == [w.pos_m for w in b.waypoints]
     assert a.duration_s == b.duration_s == 31.0
 
 
 def test_reference_switches_at_the_papers_times():
-    plan = packaged_mission("square")
+    plan = resolve_mission("square")
     assert plan.reference_at(0.0)[0] == (0.0, 0.0, 5.0)
     assert plan.reference_at(4.998)[0] == (0.0, 0.0, 5.0)
     assert plan.reference_at(5.0)[0] == (-3.0, 0.0, 5.0)     # for 5 < t <= 13, sampled at step starts
@@ -28,7 +27,7 @@ def test_reference_switches_at_the_papers_times():
 
 
 def test_hover_starts_on_the_point_with_psi0_pi_over_4():
-    plan = packaged_mission("hover")
+    plan = resolve_mission("hover")
     assert plan.start_pos_m == (1.0, -1.0, 2.0)
     assert plan.start_yaw_rad == pytest.approx(math.pi / 4)
     assert plan.reference_at(1.0) == ((1.0, -1.0, 2.0), 0.0)
@@ -59,7 +58,7 @@ def test_malformed_missions_are_clear_errors(text, msg):
 
 
 def test_iae_of_a_known_signal():
-    plan = packaged_mission("hover")
+    plan = resolve_mission("hover")
     t = np.linspace(0.0, 31.0, 15501)
     x = 1.0 + 0.1 * np.sin(t)   # |E| = 0.1 |sin t|
     log = {"time_s": t, "pos_n_m": x, "pos_e_m": np.full_like(t, 1.0), "pos_d_m": np.full_like(t, -2.0),
@@ -84,3 +83,37 @@ def test_repro_json_shape_and_no_wind_floor():
         assert set(stats["iae_mean"]) == {"x", "y", "z", "psi"}
         assert stats["iae_mean"]["psi"] == pytest.approx(math.pi / 2, abs=0.001)
     assert "flight sets done" in out.stderr        # the progress line
+
+
+def test_resolver_packaged_names_and_files(tmp_path):
+    from offboard_ctrl.mission_files import packaged_dir, packaged_missions
+    assert packaged_missions() == ("hover", "square", "square.waypoints")
+    assert resolve_mission_path("hover") == packaged_dir() / "hover.yaml"
+    assert resolve_mission_path("square.yaml") == packaged_dir() / "square.yaml"
+    hover = resolve_mission("hover")
+    assert hover.name == "hover" and hover.duration_s == pytest.approx(31.0)
+    qgc, yml = resolve_mission("square.waypoints"), resolve_mission("square")     # the packaged QGC example by name
+    assert [w.pos_m for w in qgc.waypoints] == [w.pos_m for w in yml.waypoints]
+    own = tmp_path / "hover"                         # a file wins over a packaged name
+    own.write_text("name: mine\nframe: zup\nstart: {position_m: [0, 0, 1]}\n"
+                   "waypoints: [{position_m: [0, 0, 2], hold_s: 3}]\n")
+    assert resolve_mission_path(own) == own and resolve_mission(str(own)).name == "mine"
+
+
+@pytest.mark.parametrize("text", ["nope", "hover.waypoints", "../missions/hover", ""])
+def test_resolver_bad_name_is_one_clear_error(text):
+    with pytest.raises(MissionError) as err:
+        resolve_mission(text)
+    assert str(err.value) == (f"{text}: no such mission file, and not a packaged mission "
+                              f"(hover, square, square.waypoints)")
+
+
+def test_offboard_ctrl_takes_a_packaged_mission_name(tmp_path):
+    from offboard_ctrl.cli import build_parser, setup
+    args = build_parser().parse_args(["--mission", "hover", "--controller", "SF", "--listen-port", "0",
+                                      "--log-dir", str(tmp_path / "log")])
+    proc = setup(args)
+    try:
+        assert proc.plan == resolve_mission("hover")
+    finally:
+        proc.link.close()

@@ -10,6 +10,7 @@ from mission import compare as cmp
 from mission import plots
 from mission.cli import main
 from mission.logs import LogError, flight_dir, read_controller, read_groundtruth, theta_norms
+from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.waypoints import load_mission
 from sitl_plant.groundtruth import COLUMNS
 
@@ -35,7 +36,7 @@ def compared(mission_file, tmp_path_factory):
     """A 2-seed comparison with every flight logged."""
     root = tmp_path_factory.mktemp("logs")
     plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = cmp.load_configs()
-    a = cmp.run_comparison(load_mission(mission_file), [1, 2], cmp.CONTROLLERS, plant_cfg.with_wind("light"), vehicle,
+    a = cmp.run_comparison(load_mission(mission_file), [1, 2], tuple(ControllerKind), plant_cfg.with_wind("light"), vehicle,
                            ctrl_cfg, ctrl_vehicle, executor=None, log_dir=root)
     return a, root
 
@@ -51,13 +52,13 @@ def _assert_png(path, min_bytes=15_000):
 
 def test_flight_figures_are_written_with_units(compared, tmp_path):
     a, root = compared
-    dirs = [flight_dir(root, c, 1) for c in cmp.CONTROLLERS]
+    dirs = [flight_dir(root, c, 1) for c in tuple(ControllerKind)]
     paths = plots.plot_flights(dirs, tmp_path / "figs")
     assert [p.name for p in paths] == ["wind.png", "trajectory_3d.png", "position.png", "heading.png", "weights.png"]
     for p in paths:
         _assert_png(p)
     flights = [plots.load_flight(d) for d in dirs]
-    assert [f.label for f in flights] == list(cmp.CONTROLLERS)          # labels from the logs' flight.json
+    assert [f.label for f in flights] == list(ControllerKind)          # labels from the logs' flight.json
     plan = flights[0].plan
     assert plan.name == "hover-short"                                   # the mission stored with the log
     pos = plots.figure_position(flights, plan)
@@ -85,7 +86,7 @@ def test_boxplot_from_compare(compared, tmp_path):
     a, _ = compared
     fig = plots.figure_boxplot(a)
     assert [ax.get_ylabel() for ax in fig.axes] == ["IAE x (m s)", "IAE y (m s)", "IAE z (m s)", "IAE psi (rad s)"]
-    assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == list(cmp.CONTROLLERS)
+    assert [t.get_text() for t in fig.axes[0].get_xticklabels()] == list(ControllerKind)
     _assert_png(plots.boxplot(a, tmp_path / "box.png"))
 
 

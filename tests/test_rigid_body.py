@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import yaml
 
-from mission.experiments import packaged_mission
 from mission.inprocess import fly
 from mission.metrics import iae_per_axis
 from offboard_ctrl.config import load_controller_config, load_vehicle_model
+from offboard_ctrl.mission_files import resolve_mission
 from offboard_ctrl.waypoints import load_mission
 from sitl_plant.config import ConfigError, default_path, load_plant_config, load_vehicle
 from sitl_plant.dynamics import InertiaKgM2, body_rates_from_euler_rates, hover_state
@@ -252,7 +252,7 @@ def test_body_drag_is_diagonal_in_the_body_frame():
 # -- flights with the controllers designed on the paper's model -------------------------------------------------
 
 def _iae(kind, mission, cfg=RB, plan=None, seed=1):
-    plan = plan or packaged_mission(mission)
+    plan = plan or resolve_mission(mission)
     f = fly(cfg, VEH, CTRL, CVEH, kind, plan, seed)
     return f, iae_per_axis(f.log, plan, include_psi=mission == "hover")
 
