@@ -19,8 +19,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from mission.cli import parse_seeds
-from mission.experiments import axes_of, extended
+from mission.experiments import axes_of, extended, parse_seeds
 from mission.inprocess import fly, start_state, train_centres, wire_measurement, with_turbulence
 from mission.metrics import iae_per_axis
 from offboard_ctrl import rbf

@@ -73,6 +73,24 @@ def test_confidence_interval_of_one_value_is_undefined_and_nans_are_ignored():
     assert st.mean_ci([1.0, np.nan, 3.0])["mean"] == 2.0
 
 
+def test_sample_std_and_reduction_of_known_numbers():
+    s = st.mean_ci([2.0, 4.0, 4.0, 4.0, 5.0, 5.0, 7.0, 9.0])      # population std 2, sample std sqrt(32/7)
+    assert s["mean"] == 5.0 and s["std"] == pytest.approx(math.sqrt(32.0 / 7.0), rel=1e-15) and s["n"] == 8
+    half = 2.364624251592784 * math.sqrt(32.0 / 7.0) / math.sqrt(8.0)        # t(0.975, 7)
+    assert s["ci95"] == pytest.approx([5.0 - half, 5.0 + half], rel=1e-12)
+    assert st.reduction_pct(0.374, 0.038) == pytest.approx(89.8395721925, rel=1e-10)   # the paper's hover x
+    assert math.isnan(st.reduction_pct(0.0, 1.0))
+
+
+def test_plots_and_compare_do_not_import_each_other_at_module_level():
+    import ast
+    import pathlib
+    tree = ast.parse(pathlib.Path(cmp.__file__).with_name("plots.py").read_text())
+    imported = {getattr(n, "module", None) for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+    imported |= {a.name for n in ast.walk(tree) if isinstance(n, (ast.Import, ast.ImportFrom)) for a in n.names}
+    assert "compare" not in imported and "mission.compare" not in imported
+
+
 def test_paired_reduction_per_seed():
     r = st.paired_reduction_pct([2.0, 4.0, 0.0], [1.0, 5.0, 1.0])
     assert r[:2].tolist() == [50.0, -25.0]

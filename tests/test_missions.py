@@ -82,6 +82,8 @@ def test_repro_json_shape_and_no_wind_floor():
         assert set(stats) == {"iae_mean", "iae_std"}
         assert set(stats["iae_mean"]) == {"x", "y", "z", "psi"}
         assert stats["iae_mean"]["psi"] == pytest.approx(math.pi / 2, abs=0.001)
+        assert set(stats["iae_std"]) == {"x", "y", "z", "psi"}
+        assert all(v is None for v in stats["iae_std"].values())    # sample std (ddof 1) of one seed: undefined
     assert "flight sets done" in out.stderr        # the progress line
 
 
