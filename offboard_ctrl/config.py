@@ -13,7 +13,9 @@ from typing import Literal
 from vehicle_interface.vehicle import VehicleParams, load_vehicle, packaged_vehicle_path
 from vehicle_interface.yamlconfig import ConfigError, build, load_yaml, resolve_named_file
 
-CONTROLLERS = ("SF", "SF-DOBC", "SF-iDOBC")
+from .kinds import ControllerKind
+
+CONTROLLER_NAMES = ControllerKind.names()     # the Literal of ControllerConfig.controller
 
 
 @dataclass(frozen=True)
@@ -95,7 +97,7 @@ class GuardConfig:
 @dataclass(frozen=True)
 class ControllerConfig:
     vehicle: str                      # "default" (the packaged file) or a vehicle YAML, relative to this file
-    controller: Literal["SF", "SF-DOBC", "SF-iDOBC"]
+    controller: Literal[CONTROLLER_NAMES]
     gains: Gains
     observer: ObserverConfig
     rbf: RbfConfig
@@ -120,5 +122,5 @@ def load_controller_config(path: str | Path | None = None) -> ControllerConfig:
     return cfg
 
 
-__all__ = ["CONTROLLERS", "ConfigError", "ControllerConfig", "VehicleModel", "load_controller_config",
+__all__ = ["ConfigError", "ControllerConfig", "VehicleModel", "load_controller_config",
            "load_vehicle_model", "default_path"]
