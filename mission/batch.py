@@ -135,25 +135,32 @@ def fly_batch(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: Controll
             on_progress((k + 1) / frames)
     axes = ("x", "y", "z", "psi")
     iae_list = [{a: float(iae[i, j]) for i, a in enumerate(axes)} for j in range(b)]
+    weights = _weight_growth(members, w_early, w_late, w_final, w_max, quarter, frames)
+    errors = None
+    if record_errors:
+        errors = {ch: err_xyz[:, :, i, :] for i, ch in enumerate("xyz")}
+        errors["psi"] = err_psi
+    return BatchResult(iae_list, ctrl.held_steps.copy(), ctrl.guarded_steps.copy(), weights, errors)
+
+
+def _weight_growth(members, w_early, w_late, w_final, w_max, quarter: int, frames: int) -> list:
+    """Per member, experiments.weight_growth from the running sums of ||Theta|| ((4, B) arrays) over the second
+    and the last quarter of the flight ({} for members without the RBF)."""
+    n_early = max(0, min(2 * quarter, frames) - quarter)
+    n_late = min(quarter, frames)
     weights = []
     for j, m in enumerate(members):
         if m.kind != ControllerKind.SF_IDOBC:
             weights.append({})
             continue
         wj = {}
-        n_early = max(0, min(2 * quarter, frames) - quarter)     # experiments.weight_growth's windows
-        n_late = min(quarter, frames)
         for i, ch in enumerate(CHANNELS):
             early = w_early[i, j] / n_early if n_early else math.nan
             late = w_late[i, j] / n_late if n_late else math.nan
             wj[ch] = {"final": float(w_final[i, j]), "max": float(w_max[i, j]),
                       "growing": bool(late > 1.0 and late > 1.5 * early)}
         weights.append(wj)
-    errors = None
-    if record_errors:
-        errors = {ch: err_xyz[:, :, i, :] for i, ch in enumerate("xyz")}
-        errors["psi"] = err_psi
-    return BatchResult(iae_list, ctrl.held_steps.copy(), ctrl.guarded_steps.copy(), weights, errors)
+    return weights
 
 
 def centres_from_errors(errors: dict, seeds, ctrl_cfg: ControllerConfig) -> list:

@@ -172,6 +172,32 @@ def placement(clock: str, wait: str = "auto", cpus=None) -> Placement:
     return Placement("spin", cpus[0], cpus[1], SPIN_WAIT_S)
 
 
+def _supervise(children, timeout_s: float) -> None:
+    """Wait for the plant to end the flight (children: controller, plant); LaunchError on a failed child, a
+    plant that outlives the controller by 10 s, or the wall-time limit."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        codes = {c.name: c.proc.poll() for c in children}
+        for c in children:
+            code = codes[c.name]
+            if code not in (None, 0):
+                raise LaunchError(f"{c.name} exited with code {code}; its last output:\n{_tail(c.out_path)}")
+        if codes["plant"] == 0:
+            return
+        if codes["controller"] == 0 and codes["plant"] is None:
+            # the controller finished the mission; the plant logs its last row and exits by itself
+            try:
+                children[1].proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                raise LaunchError(f"plant did not stop after the controller finished; its last output:\n"
+                                  f"{_tail(children[1].out_path)}") from None
+            continue
+        if time.monotonic() > deadline:
+            raise LaunchError(f"flight did not finish within {timeout_s:.0f} s of wall time;\nplant:\n"
+                              f"{_tail(children[1].out_path)}\ncontroller:\n{_tail(children[0].out_path)}")
+        time.sleep(0.05)
+
+
 def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lockstep", wind: str | None = None,
                     coupling: str | None = None, seed: int = 1, run_dir: str | None = None,
                     plant_config: str | None = None, controller_config: str | None = None,
@@ -228,27 +254,7 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
         if progress:
             progress(f"plant pid {children[1].proc.pid} (udp {plant_port}), controller pid "
                      f"{children[0].proc.pid} (udp {ctrl_port}); logs in {run}")
-        deadline = time.monotonic() + timeout_s
-        while True:
-            codes = {c.name: c.proc.poll() for c in children}
-            for c in children:
-                code = codes[c.name]
-                if code not in (None, 0):
-                    raise LaunchError(f"{c.name} exited with code {code}; its last output:\n{_tail(c.out_path)}")
-            if codes["plant"] == 0:
-                break
-            if codes["controller"] == 0 and codes["plant"] is None:
-                # the controller finished the mission; the plant logs its last row and exits by itself
-                try:
-                    children[1].proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    raise LaunchError(f"plant did not stop after the controller finished; its last output:\n"
-                                      f"{_tail(children[1].out_path)}") from None
-                continue
-            if time.monotonic() > deadline:
-                raise LaunchError(f"flight did not finish within {timeout_s:.0f} s of wall time;\nplant:\n"
-                                  f"{_tail(children[1].out_path)}\ncontroller:\n{_tail(children[0].out_path)}")
-            time.sleep(0.05)
+        _supervise(children, timeout_s)
         # the controller exits after the final frame; give it a moment, then stop it
         try:
             children[0].proc.wait(timeout=5)

@@ -17,6 +17,8 @@ from functools import cached_property
 
 import yaml
 
+from vehicle_interface.frames import zup_from_ned
+
 
 class MissionError(ValueError):
     """A mission file is malformed; the message names the file and the problem."""
@@ -66,7 +68,20 @@ class MissionPlan:
 
 
 def _ned_to_zup(p):
-    return (float(p[0]), -float(p[1]), -float(p[2]))
+    return zup_from_ned(tuple(float(x) for x in p))
+
+
+def _check_keys(item, allowed, required, where: str, source: str) -> None:
+    """MissionError naming the first unknown or missing key of mapping `item` (at `where`, '' for the top)."""
+    if not isinstance(item, dict):
+        raise MissionError(f"{source}: {where or 'the file'} must be a mapping")
+    prefix = f"{where}." if where else ""
+    for key in item:
+        if key not in allowed:
+            raise MissionError(f"{source}: unknown key '{prefix}{key}'")
+    for key in required:
+        if key not in item:
+            raise MissionError(f"{source}: missing key '{prefix}{key}'")
 
 
 def parse_yaml_mission(text: str, source: str) -> MissionPlan:
@@ -76,13 +91,8 @@ def parse_yaml_mission(text: str, source: str) -> MissionPlan:
         raise MissionError(f"{source}: not valid YAML: {exc}") from None
     if not isinstance(data, dict):
         raise MissionError(f"{source}: expected a mapping")
-    allowed = {"name", "frame", "start", "waypoints", "acceptance_radius_m", "description"}
-    for key in data:
-        if key not in allowed:
-            raise MissionError(f"{source}: unknown key '{key}'")
-    for key in ("frame", "start", "waypoints"):
-        if key not in data:
-            raise MissionError(f"{source}: missing key '{key}'")
+    _check_keys(data, ("name", "frame", "start", "waypoints", "acceptance_radius_m", "description"),
+                ("frame", "start", "waypoints"), "", source)
     frame = data["frame"]
     if frame not in ("ned", "zup"):
         raise MissionError(f"{source}: frame must be 'ned' or 'zup', got {frame!r}")
@@ -98,18 +108,12 @@ def parse_yaml_mission(text: str, source: str) -> MissionPlan:
     start = data["start"]
     if not isinstance(start, dict):
         raise MissionError(f"{source}: start must be a mapping")
-    wps = []
     if not isinstance(data["waypoints"], list) or not data["waypoints"]:
         raise MissionError(f"{source}: waypoints must be a non-empty list")
+    wps = []
     for i, item in enumerate(data["waypoints"]):
         where = f"waypoints[{i}]"
-        if not isinstance(item, dict):
-            raise MissionError(f"{source}: {where} must be a mapping")
-        for key in item:
-            if key not in ("position_m", "hold_s", "yaw_deg"):
-                raise MissionError(f"{source}: unknown key '{where}.{key}'")
-        if "hold_s" not in item:
-            raise MissionError(f"{source}: missing key '{where}.hold_s'")
+        _check_keys(item, ("position_m", "hold_s", "yaw_deg"), ("hold_s",), where, source)
         hold = item["hold_s"]
         if not isinstance(hold, (int, float)) or hold <= 0:
             raise MissionError(f"{source}: {where}.hold_s must be a positive number")

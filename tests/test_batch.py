@@ -17,10 +17,9 @@ import pytest
 from mission import compare as cmp
 from mission.batch import Member, fly_batch, run_batch_task, train_centres_batch
 from mission.experiments import load_configs, weight_growth
-from mission.inprocess import fly, start_state, train_centres, with_turbulence, wire_measurement
+from mission.inprocess import fly, start_state, train_centres, with_turbulence
 from mission.metrics import iae_per_axis
 from offboard_ctrl.batch import ControllerBatch
-from offboard_ctrl.controllers import FeedbackLinearizingController, Reference
 from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.mission_files import resolve_mission
 from sitl_plant.batch import PlantBatch, WindBatch, telemetry_fields, unsupported_reason
