@@ -112,6 +112,7 @@ def test_unknown_law_in_adapt_is_an_error():
 
 
 # -- discrete-time stability of the explicit-Euler paper law ------------------------------------------------
+@pytest.mark.e2e
 def test_critical_step_gain_closed_form_matches_the_discrete_eigenvalues():
     for k, q, expect in ((K_PSI, Q_PSI, 2.0), (K_X, Q_X, 70.48)):
         closed = rbf.critical_step_gain(k, q)
@@ -163,6 +164,7 @@ def simulate_linearised_loop(ch, g, steps, law="paper", c_scale=None):
     return out
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("ch, k, q, steps", [("psi", K_PSI, Q_PSI, 100_000), ("x", K_X, Q_X, 20_000)])
 def test_direct_simulation_grows_just_above_and_decays_just_below_the_critical_gain(ch, k, q, steps):
     g_crit = rbf.discrete_critical_gain(k, q, H)
@@ -201,6 +203,7 @@ def _same_flight(a, b):
         all(np.array_equal(a.monitor[ch], b.monitor[ch]) for ch in CHANNELS)
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("law, limit", [("sigma", 0.0), ("emod", 0.0), ("projection", math.inf), ("deadzone", 0.0)])
 def test_each_law_in_its_limit_is_the_paper_law_bit_for_bit(light, law, limit):
     cfg, plan, cen = light
@@ -240,6 +243,7 @@ def _settled(norm):
     return norm[-n:].mean() < 1.25 * norm[n:2 * n].mean()
 
 
+@pytest.mark.e2e
 def test_broadband_wind_paper_weights_grow_robust_weights_stay_below_their_bounds(moderate):
     cen, f = moderate
     for ch in ("x", "y", "z"):

@@ -117,6 +117,7 @@ def test_telemetry_fields_match_the_scalar_encoder(configs):
     np.testing.assert_allclose(telemetry_fields(pb.sensors())[:, 0], want, rtol=1e-12, atol=1e-14)
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("coupling", ["force", "matched"])
 def test_batched_flights_equal_scalar_flights(configs, coupling):
     plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = configs
@@ -145,6 +146,7 @@ def test_batched_flights_equal_scalar_flights(configs, coupling):
     assert len(set(zs)) == 3 and res.weights[2]["z"]["final"] > 0.0
 
 
+@pytest.mark.e2e
 def test_batched_robust_laws_and_gaussian_activation_equal_scalar(configs):
     plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = configs
     plant_cfg = with_turbulence(plant_cfg, "moderate", "force")
@@ -167,6 +169,7 @@ def test_batched_robust_laws_and_gaussian_activation_equal_scalar(configs):
     assert finals["projection"] <= 0.05 * (1 + 1e-12) and len(set(finals.values())) == len(finals)
 
 
+@pytest.mark.e2e
 def test_batched_training_gives_the_scalar_centres(configs):
     plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = configs
     plant_cfg = with_turbulence(plant_cfg, "light", "force")
@@ -234,6 +237,7 @@ def test_batch_tasks_are_chunks_of_their_own(configs):
     assert [len(c) for c in chunks] == [2, 1, 1] and chunks[1] == [task]
 
 
+@pytest.mark.e2e
 def test_batched_comparison_equals_scalar_comparison(configs):
     """The compare command's result with --engine batch equals --engine scalar (per seed, both analyses)."""
     plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = configs
@@ -269,6 +273,7 @@ def test_batched_comparison_equals_scalar_comparison(configs):
     assert [r["seed"] for r in run_batch_task(tasks[1])] == [2]
 
 
+@pytest.mark.e2e
 def test_batch_task_progress_is_reported_as_it_flies(configs):
     plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = configs
     plan = short("hover", 2.5)

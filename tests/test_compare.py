@@ -159,6 +159,7 @@ def test_paired_flights_share_the_wind_exactly_and_seeds_differ(logged_run):
 
 # -- the command ----------------------------------------------------------------------------------------------
 
+@pytest.mark.e2e
 def test_compare_json_shape_in_a_process_pool(mission_file, capsys):
     assert main(["compare", str(mission_file), "--seeds", "1-2", "--json", "--jobs", "2"]) == 0
     out, err = capsys.readouterr()

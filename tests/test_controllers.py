@@ -72,6 +72,7 @@ def no_wind_square():
                             resolve_mission("square"), include_psi=False) for k in ("SF", "SF-DOBC", "SF-iDOBC")}
 
 
+@pytest.mark.e2e
 def test_no_wind_all_controllers_identical_and_equal_to_the_linear_chain(no_wind_square):
     dt = 1.0 / PLANT.frame_rate_hz
     x_pred = chain_iae(-1.0, X_STEPS, K, 16.0, dt, 31.0)
@@ -85,6 +86,7 @@ def test_no_wind_all_controllers_identical_and_equal_to_the_linear_chain(no_wind
     assert abs(a - b) < 1e-4 and abs(a - c) < 1e-4
 
 
+@pytest.mark.e2e
 def test_no_wind_square_approaches_the_continuous_time_value_as_the_step_shrinks():
     # 13.986 / 12.827 are the continuous-time values; a 500 Hz ZOH loop is 0.0066 below them (README).
     x_ct = continuous_chain_iae(-1.0, X_STEPS, 31.0)
@@ -109,6 +111,7 @@ def _const(coupling, force_ned=(0.3, 0.0, 0.0)):
     return replace(PLANT, coupling=coupling, wind=replace(PLANT.wind, constant_force_ned_n=force_ned))
 
 
+@pytest.mark.e2e
 def test_matched_constant_force_sf_keeps_d_over_16_and_dobc_removes_it():
     cfg = _const("matched")
     d = 0.3 / VEH.mass_kg
@@ -144,6 +147,7 @@ def test_observer_converges_to_a_constant_matched_disturbance():
     assert abs(ctrl.channels["y"].d_hat) < 1e-3
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("coupling, factor", [("matched", 4.0), ("force", 3.0)])
 def test_sinusoidal_disturbance_dobc_cuts_sf_iae_several_fold(coupling, factor):
     # at 0.2 Hz the observer's error transfer |jw/(jw + L_d)| is 0.12: an 8x cut in steady state. The onset
@@ -156,6 +160,7 @@ def test_sinusoidal_disturbance_dobc_cuts_sf_iae_several_fold(coupling, factor):
     assert a["x"] > factor * b["x"] and a["y"] > factor * b["y"]
 
 
+@pytest.mark.e2e
 def test_dryden_force_coupling_dobc_is_not_sf():
     cfg = PLANT.with_wind("light")
     sf, plan = _flight("SF", "hover", cfg)
@@ -166,6 +171,7 @@ def test_dryden_force_coupling_dobc_is_not_sf():
     assert sum(abs(a[k] - b[k]) for k in "xyz") > 0.05
 
 
+@pytest.mark.e2e
 def test_reference_model_error_stays_zero_without_wind():
     # the ZOH-discretised reference model (27), started at w(0), tracks the flown square exactly
     plan = resolve_mission("square")
@@ -237,6 +243,7 @@ def test_non_finite_measurement_holds_hover():
     assert sp.held and sp.thrust_n == pytest.approx(CVEH.mass_kg * CVEH.gravity_m_s2)
 
 
+@pytest.mark.e2e
 def test_every_controller_meets_the_same_gusts_unless_advection_is_air_relative():
     plan = resolve_mission("square")
     gust = ("gust_u_m_s", "gust_v_m_s", "gust_w_m_s")

@@ -20,6 +20,8 @@ from offboard_ctrl.mission_files import resolve_mission
 from offboard_ctrl.waypoints import load_mission
 from sitl_plant.config import default_path, load_plant_config, load_vehicle
 
+pytestmark = pytest.mark.e2e    # every test here starts the real processes
+
 PLANT = load_plant_config()
 VEH = load_vehicle()
 CTRL = load_controller_config()

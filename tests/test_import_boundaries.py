@@ -70,6 +70,7 @@ def test_checker_catches_forbidden_imports():
     ("sitl_plant.process, sitl_plant.cli", ("offboard_ctrl", "mission")),
     ("vehicle_interface.frames, vehicle_interface.vehicle, vehicle_interface.yamlconfig",
      ("sitl_plant", "offboard_ctrl", "mission"))])
+@pytest.mark.e2e
 def test_a_process_loads_no_module_of_the_other_side(modules, forbidden):
     code = (f"import sys, {modules}\n"
             f"bad = sorted(m for m in sys.modules if m.split('.')[0] in {forbidden!r})\n"

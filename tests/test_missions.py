@@ -69,6 +69,7 @@ def test_iae_of_a_known_signal():
     assert iae["y"] == 0.0 and iae["z"] == 0.0 and iae["psi"] == 0.0
 
 
+@pytest.mark.e2e
 def test_repro_json_shape_and_no_wind_floor():
     import json
     import subprocess

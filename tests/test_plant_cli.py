@@ -82,6 +82,7 @@ def test_a_poll_longer_than_the_files_resend_names_the_flag_and_the_file(tmp_pat
     assert len(r.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.e2e
 def test_bad_flags_exit_2(tmp_path):
     for args in (["--controller-address", "nowhere"], ["--start-ned", "1,2"], ["--wind", "hurricane"],
                  ["--controller-address", "none"], ["--spin-wait-wall-s", "-1"], ["--spin-wait-wall-s", "nan"],

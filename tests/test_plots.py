@@ -50,6 +50,7 @@ def _assert_png(path, min_bytes=15_000):
     assert data[:8] == PNG and len(data) > min_bytes, (path, len(data))
 
 
+@pytest.mark.e2e
 def test_flight_figures_are_written_with_units(compared, tmp_path):
     a, root = compared
     dirs = [flight_dir(root, c, 1) for c in tuple(ControllerKind)]
@@ -82,6 +83,7 @@ def test_flight_figures_are_written_with_units(compared, tmp_path):
     assert plots.figure_weights(flights[:2]) is None                    # SF and SF-DOBC have no weights
 
 
+@pytest.mark.e2e
 def test_boxplot_from_compare(compared, tmp_path):
     a, _ = compared
     fig = plots.figure_boxplot(a)
@@ -90,6 +92,7 @@ def test_boxplot_from_compare(compared, tmp_path):
     _assert_png(plots.boxplot(a, tmp_path / "box.png"))
 
 
+@pytest.mark.e2e
 def test_plot_command_and_its_errors(compared, tmp_path, capsys):
     _, root = compared
     dirs = [str(flight_dir(root, c, s)) for c, s in (("SF", 1), ("SF", 2))]
@@ -104,6 +107,7 @@ def test_plot_command_and_its_errors(compared, tmp_path, capsys):
     assert "no groundtruth.csv" in capsys.readouterr().err
 
 
+@pytest.mark.e2e
 def test_compare_boxplot_option(mission_file, tmp_path, capsys):
     out = tmp_path / "box.png"
     assert main(["compare", str(mission_file), "--seeds", "1-2", "--controllers", "SF,SF-DOBC", "--executor",
@@ -146,6 +150,7 @@ def test_missing_matplotlib_is_a_clear_error(monkeypatch, compared):
         plots.figure_boxplot(a)
 
 
+@pytest.mark.e2e
 def test_report_with_two_seeds_on_a_short_configuration(mission_file, tmp_path, capsys):
     out, figs = tmp_path / "docs" / "results.md", tmp_path / "docs" / "figures"
     argv = ["report", "--seeds", "1-2", "--experiments", "hover", "--mission", f"hover={mission_file}",

@@ -266,6 +266,7 @@ def square_no_wind():
     return {k: _iae(k, "square") for k in ("SF", "SF-DOBC")}
 
 
+@pytest.mark.e2e
 def test_square_without_wind_flies_at_the_papers_floor(square_no_wind):
     # paper fidelity, no wind: x 13.979, y 12.822 (the (s + 2)^4 chain); rigid_body measured SF 13.9731 /
     # 12.8363 / z 0.0074, SF-DOBC 13.9785 / 12.8249 / z 0.0015 (the observer sees the drag and the lag
@@ -283,12 +284,14 @@ def test_square_without_wind_flies_at_the_papers_floor(square_no_wind):
     assert np.abs(log["wind_force_n_n"]).max() > 0.2
 
 
+@pytest.mark.e2e
 def test_hover_without_wind():
     f, iae = _iae("SF-DOBC", "hover")
     assert iae["x"] < 1e-6 and iae["y"] < 1e-6 and iae["z"] < 1e-4
     assert iae["psi"] == pytest.approx(math.pi / 2, abs=0.001)
 
 
+@pytest.mark.e2e
 def test_light_wind_hover_dobc_beats_sf_on_rigid_body():
     # measured (seed 1): SF x 0.3361, y 0.2563, z 0.5092; SF-DOBC 0.2358, 0.0944, 0.3421
     cfg = RB.with_wind("light")

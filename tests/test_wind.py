@@ -441,6 +441,7 @@ def _variance_rel_sd(comp, n, ds):
     return math.sqrt(2.0 * s / (N_REAL * n * n))
 
 
+@pytest.mark.e2e
 def test_variance_matches_sigma_at_two_step_sizes(runs):
     """var(u, v, w) = sigma^2 at dt = 1 ms and 10 ms (V = 5 m/s), and the two agree.
 
