@@ -10,7 +10,6 @@ centres or a port in use (one line on stderr); 3 no telemetry for --peer-timeout
 from __future__ import annotations
 
 import argparse
-import errno
 import gc
 import signal
 import sys
@@ -23,7 +22,7 @@ from .config import CONTROLLERS, ConfigError, load_controller_config, load_vehic
 from .controllers import FeedbackLinearizingController, RbfCentres
 from .links import SitlActuatorLink
 from .process import EXIT_USAGE, ControllerProcess, LoopOptions, RunLog
-from .transport import UdpTransport
+from vehicle_interface.transport import TransportError, UdpTransport
 from .waypoints import MissionError, load_mission
 
 PROG = "offboard-ctrl"
@@ -123,9 +122,8 @@ def setup(args):
         raise UsageError(str(exc)) from None
     try:
         transport = UdpTransport(args.listen_port, args.host, spin_wait_s=args.spin_wait_wall_s)
-    except OSError as exc:
-        raise UsageError(f"cannot listen on udp {args.host}:{args.listen_port}: {exc.strerror or exc}"
-                         + (" (port in use)" if exc.errno == errno.EADDRINUSE else "")) from None
+    except TransportError as exc:
+        raise UsageError(str(exc)) from None
     link = SitlActuatorLink(transport, vehicle, system_id=args.system_id, target_system=args.target_system,
                             vehicle_address=address)
     try:

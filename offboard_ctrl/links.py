@@ -57,7 +57,7 @@ from .codec import (COMP_ID_AUTOPILOT, COMP_ID_ONBOARD_COMPUTER, MISSION_STATE_A
                     MSG_ID_ODOMETRY, MavlinkCodec)
 from .config import VehicleModel
 from .measurement import Measurement
-from .transport import Transport
+from vehicle_interface.transport import Transport
 
 
 class VehicleLink(Protocol):

@@ -171,7 +171,7 @@ def build_config(args) -> tuple:
         source = args.config or "the packaged plant.yaml"
         raise UsageError(f"--spin-wait-wall-s {args.spin_wait_wall_s!r}: {exc} (clock.resend_after_wall_s is "
                          f"{clock.resend_after_wall_s!r} in {source})") from None
-    from .transport import parse_address
+    from vehicle_interface.transport import parse_address
     try:
         if parse_address(cfg.mavlink.controller_address) is None:
             raise ValueError("the controller address cannot be 'none'")
@@ -209,10 +209,10 @@ def run_main(argv) -> int:
     except (ConfigError, UsageError) as exc:
         print(f"sitl-plant: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    from .process import PlantProcess, RunOptions
-    from .transport import TransportError, UdpTransport
+    from .process import PlantProcess, RunOptions, lockstep_spin_wait_s
+    from vehicle_interface.transport import TransportError, UdpTransport
     try:
-        transport = UdpTransport(cfg.mavlink.listen_port)
+        transport = UdpTransport(cfg.mavlink.listen_port, "0.0.0.0", spin_wait_s=lockstep_spin_wait_s(cfg.clock))
     except TransportError as exc:
         print(f"sitl-plant: {exc}", file=sys.stderr)
         return EXIT_USAGE

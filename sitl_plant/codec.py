@@ -1,51 +1,18 @@
-"""The plant's MAVLink codec: the ONE place on the plant side that turns numbers into MAVLink 2 bytes and back.
+"""The plant's MAVLink 2 codec: its message set and domain records, the ONE place on the plant side touching bytes.
 
-Uses the MAVLink 2 common dialect (`pymavlink.dialects.v20.common`) directly: no mavutil (process-wide globals).
-No sockets and no clock here: bytes in, events out; fields in, bytes out.
-
-Telemetry frame (one per control step; one datagram, HIGHRES_IMU first, then ODOMETRY; both carry the same
-time_usec = simulated time in microseconds, so a controller can treat the arrival of ODOMETRY as "frame complete"):
-
-- HIGHRES_IMU: xacc, yacc, zacc = specific force, body FRD (m/s^2; about (0, 0, -g) in hover);
-  xgyro, ygyro, zgyro = body rates FRD (rad/s); fields_updated = 0b111111 (accel and gyro only; mag,
-  pressure and temperature are zero and not flagged).
-- ODOMETRY:
-  * frame_id = MAV_FRAME_LOCAL_NED (1): x, y, z and q are the pose in the local NED frame (q_wxyz rotates
-    body FRD into NED).
-  * child_frame_id = MAV_FRAME_LOCAL_NED (1): common.xml defines child_frame_id as "coordinate frame of
-    reference for the velocity in free space (twist) data", and the vx, vy, vz we send are the velocity in
-    local NED. PX4's receiver maps child_frame_id LOCAL_NED to VELOCITY_FRAME_NED (BODY_FRD would mean the
-    velocity is rotated into the body, which it is not).
-  * rollspeed, pitchspeed, yawspeed = body rates about body FRD (rad/s). PX4 (uORB vehicle_odometry
-    angular_velocity) and MAVROS read ODOMETRY's angular speeds as body-fixed whatever the child frame is;
-    they are the same numbers as HIGHRES_IMU's gyro (noise included).
-  * pose_covariance[0] = velocity_covariance[0] = NaN (per the spec: unknown), the rest 0;
-    estimator_type = MAV_ESTIMATOR_TYPE_NAIVE (no covariance feedback); reset_counter = quality = 0.
-
-Streams (at their configured rates in simulated time; see sitl_plant.process): HEARTBEAT (MAV_TYPE_QUADROTOR,
-MAV_AUTOPILOT_GENERIC, component config.mavlink.component_id), ATTITUDE, ATTITUDE_QUATERNION,
-LOCAL_POSITION_NED, GLOBAL_POSITION_INT (flat-earth offset from the configured home), SYS_STATUS.
-Replies: COMMAND_ACK, AUTOPILOT_VERSION, PARAM_VALUE (a few read-only parameters), MISSION_COUNT 0.
-
-Decoded inputs (`PlantCodec.decode`): SET_ACTUATOR_CONTROL_TARGET -> Setpoint, COMMAND_LONG -> Command,
-PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET -> ParamRequest, MISSION_REQUEST_LIST -> MissionRequest,
-anything else MAVLink -> Other. A datagram that is not exactly a sequence of valid MAVLink messages (bad
-prefix, bad CRC, truncated, trailing bytes) decodes to None: the caller counts it and carries on.
-
-Speed: the per-frame messages (HIGHRES_IMU, ODOMETRY) and the streams are packed by precompiled packers
-(`_Packer`: pymavlink's own payload struct, MAVLink 2 trailing-zero truncation, header, CRC with CRC_EXTRA via
-pymavlink's fastcrc), byte for byte what pymavlink packs (tests compare them), about 1 us a message instead of
-pymavlink's 4-5; an unsigned single SET_ACTUATOR_CONTROL_TARGET datagram is checked and unpacked the same way
-pymavlink does (length, CRC, zero-extended or truncated payload). Without fastcrc, or with signing, pymavlink
-does it all.
+`PlantCodec(cfg, params)`: encoders for the telemetry frame (HIGHRES_IMU + ODOMETRY), the streams and the
+replies (fast path where it matters: vehicle_interface.mavlink2, byte for byte pymavlink's); decode(datagram) ->
+[Setpoint | Command | ParamRequest | MissionRequest | Other], or None if the datagram is not exactly a sequence
+of valid MAVLink messages (the caller counts it). No sockets, no clock. Fields and frames: docs/protocol.md.
 """
 from __future__ import annotations
 
 import math
-import struct
 from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
+
+from vehicle_interface.mavlink2 import FastMessage, Mavlink2Decoder, fast_packing
 
 from .config import MavlinkConfig
 from .telemetry import TelemetryFields
@@ -62,60 +29,27 @@ AUTOPILOT_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
 # Read-only parameters a GCS gets for PARAM_REQUEST_LIST (names <= 16 characters).
 PARAM_NAMES = ("SIM_FRAME_HZ", "SIM_PHYS_HZ", "SIM_CTRL_SYSID")
 
-_crc16 = getattr(mavlink, "mcrf4xx", None)     # pymavlink's fastcrc CRC-16/MCRF4XX (None: not installed)
-_HEAD_V2 = struct.Struct("<BBBBBBBHB")
-_CRC = struct.Struct("<H")
-_MARKER_V2 = mavlink.PROTOCOL_MARKER_V2
-
-
-class _Packer:
-    """One message type packed as pymavlink's MAVLink_message._pack does (MAVLink 2, unsigned): payload with the
-    class's own struct (values in its ordered_fieldnames order, arrays flattened), trailing zero bytes cut (one
-    kept), header, CRC-16/MCRF4XX over header and payload plus CRC_EXTRA."""
-
-    def __init__(self, cls, fieldnames):
-        assert list(cls.ordered_fieldnames) == list(fieldnames), (cls.msgname, cls.ordered_fieldnames)
-        self.payload = cls.unpacker.pack
-        self.msg_id = cls.id
-        self.crc_extra = bytes((cls.crc_extra,))
-
-    def pack(self, mav, *values) -> bytes:
-        payload = self.payload(*values)
-        payload = payload.rstrip(b"\0") or payload[:1]
-        seq = mav.seq
-        mav.seq = (seq + 1) & 0xFF
-        mid = self.msg_id
-        body = _HEAD_V2.pack(_MARKER_V2, len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent, mid & 0xFFFF,
-                             mid >> 16) + payload
-        return body + _CRC.pack(_crc16(self.crc_extra, _crc16(body[1:], 0xFFFF)))
-
-
-_IMU = _Packer(mavlink.MAVLink_highres_imu_message,
+_IMU = FastMessage(mavlink.MAVLink_highres_imu_message,
                ("time_usec", "xacc", "yacc", "zacc", "xgyro", "ygyro", "zgyro", "xmag", "ymag", "zmag", "abs_pressure",
                 "diff_pressure", "pressure_alt", "temperature", "fields_updated", "id"))
-_ODOM = _Packer(mavlink.MAVLink_odometry_message,
+_ODOM = FastMessage(mavlink.MAVLink_odometry_message,
                 ("time_usec", "x", "y", "z", "q", "vx", "vy", "vz", "rollspeed", "pitchspeed", "yawspeed",
                  "pose_covariance", "velocity_covariance", "frame_id", "child_frame_id", "reset_counter",
                  "estimator_type", "quality"))
 _ODOM_TAIL = (*_COV_UNKNOWN, *_COV_UNKNOWN, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_LOCAL_NED, 0,
               mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 0)
-_ATT = _Packer(mavlink.MAVLink_attitude_message,
+_ATT = FastMessage(mavlink.MAVLink_attitude_message,
                ("time_boot_ms", "roll", "pitch", "yaw", "rollspeed", "pitchspeed", "yawspeed"))
-_ATTQ = _Packer(mavlink.MAVLink_attitude_quaternion_message,
+_ATTQ = FastMessage(mavlink.MAVLink_attitude_quaternion_message,
                 ("time_boot_ms", "q1", "q2", "q3", "q4", "rollspeed", "pitchspeed", "yawspeed", "repr_offset_q"))
-_LPOS = _Packer(mavlink.MAVLink_local_position_ned_message, ("time_boot_ms", "x", "y", "z", "vx", "vy", "vz"))
-_GPOS = _Packer(mavlink.MAVLink_global_position_int_message,
+_LPOS = FastMessage(mavlink.MAVLink_local_position_ned_message, ("time_boot_ms", "x", "y", "z", "vx", "vy", "vz"))
+_GPOS = FastMessage(mavlink.MAVLink_global_position_int_message,
                 ("time_boot_ms", "lat", "lon", "alt", "relative_alt", "vx", "vy", "vz", "hdg"))
-_HB = _Packer(mavlink.MAVLink_heartbeat_message,
+_HB = FastMessage(mavlink.MAVLink_heartbeat_message,
               ("custom_mode", "type", "autopilot", "base_mode", "system_status", "mavlink_version"))
 
-_ACT = mavlink.MAVLink_set_actuator_control_target_message
-assert _ACT.ordered_fieldnames == ["time_usec", "controls", "group_mlx", "target_system", "target_component"]
-_ACT_ID = _ACT.id
-_ACT_CRC_EXTRA = bytes((_ACT.crc_extra,))
-_ACT_UNPACK = _ACT.unpacker.unpack
-_ACT_SIZE = _ACT.unpacker.size
-_ACT_PAD = bytes(_ACT_SIZE)
+_ACT = FastMessage(mavlink.MAVLink_set_actuator_control_target_message,
+                   ("time_usec", "controls", "group_mlx", "target_system", "target_component"))
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -182,7 +116,8 @@ class PlantCodec:
         self.cfg = cfg
         self.sysid, self.compid = cfg.system_id, cfg.component_id
         self._mav = mavlink.MAVLink(None, srcSystem=cfg.system_id, srcComponent=cfg.component_id)
-        self._parser = mavlink.MAVLink(None, srcSystem=cfg.system_id, srcComponent=cfg.component_id)
+        self._decoder = Mavlink2Decoder(mavlink.MAVLink(None, srcSystem=cfg.system_id, srcComponent=cfg.component_id),
+                                        fast=(_ACT,))
         self._lat0_rad = math.radians(cfg.home_lat_deg)
         self._deg_per_m_lat = math.degrees(1.0 / EARTH_RADIUS_M)
         self._deg_per_m_lon = math.degrees(1.0 / (EARTH_RADIUS_M * max(math.cos(self._lat0_rad), 1e-9)))
@@ -219,7 +154,7 @@ class PlantCodec:
     @property
     def _fast(self) -> bool:
         """The precompiled packers apply (fastcrc installed, no signing); else pymavlink packs."""
-        return _crc16 is not None and not self._mav.signing.sign_outgoing
+        return fast_packing(self._mav)
 
     def encode_frame(self, f: TelemetryFields) -> tuple:
         """(HIGHRES_IMU bytes, ODOMETRY bytes) of one telemetry frame, both stamped f.time_usec."""
@@ -334,77 +269,48 @@ class PlantCodec:
 
     def decode(self, datagram: bytes):
         """Events of one datagram, or None if it is not exactly a sequence of valid MAVLink messages."""
-        p = self._parser
-        n = len(datagram)
-        if n >= 12 and datagram[0] == 0xFD and datagram[2] == 0 and n == datagram[1] + 12 \
-                and datagram[7] == _ACT_ID and datagram[8] == 0 and datagram[9] == 0 and _crc16 is not None \
-                and p.signing.secret_key is None:
-            # One unsigned SET_ACTUATOR_CONTROL_TARGET, the lockstep answer: what pymavlink's decode does
-            if _crc16(_ACT_CRC_EXTRA, _crc16(datagram[1:n - 2], 0xFFFF)) != _CRC.unpack_from(datagram, n - 2)[0]:
-                return None
-            payload = datagram[10:n - 2]
-            if len(payload) != _ACT_SIZE:
-                payload = (payload + _ACT_PAD)[:_ACT_SIZE]
-            t = _ACT_UNPACK(payload)
-            return [Setpoint(datagram[5], datagram[6], t[0], t[9], t[10], list(t[1:9]), bytes(datagram))]
-        if n >= 12 and datagram[0] == 0xFD and datagram[2] == 0 and n == datagram[1] + 12:
-            # The usual case: exactly one unsigned MAVLink 2 message. decode() checks length and CRC itself.
-            try:
-                msgs = (p.decode(bytearray(datagram)),)
-            except Exception:
-                return None
-        else:
-            # Datagrams are self-contained: never let a broken one leave bytes that swallow the next.
-            p.buf = bytearray()
-            p.buf_index = 0
-            p.expected_length = mavlink.HEADER_LEN_V1 + 2
-            p.have_prefix_error = False
-            try:
-                msgs = p.parse_buffer(datagram)
-            except Exception:       # MAVError, struct.error, anything a hostile datagram can provoke
-                return None
-            if not msgs or p.buf_len() != 0:
-                return None
+        msgs, ok = self._decoder.decode(datagram)
+        if not ok or not msgs:
+            return None
         events = []
-        for m in msgs:
-            if isinstance(m, (mavlink.MAVLink_bad_data, mavlink.MAVLink_unknown)):
+        for mid, src, comp, m, raw in msgs:
+            handler = self._dispatch.get(mid)
+            if handler is not None:
+                events.append(handler(m, src, comp, raw))
+            elif isinstance(m, mavlink.MAVLink_unknown):
                 return None      # unknown ids are not CRC-checked: treat as garbage
-            handler = self._dispatch.get(m.id)
-            hdr = m._header
-            if handler is None:
-                events.append(Other(hdr.srcSystem, hdr.srcComponent, m.msgname, bytes(m._msgbuf)))
             else:
-                events.append(handler(m, hdr))
+                events.append(Other(src, comp, m.msgname, raw))
         return events
 
     @staticmethod
-    def _setpoint(m, hdr):
-        return Setpoint(hdr.srcSystem, hdr.srcComponent, m.time_usec, m.group_mlx, m.target_system, m.controls,
-                        bytes(m._msgbuf))
+    def _setpoint(m, src, comp, raw):
+        """m: the fast path's record (controls a tuple) or pymavlink's message (a list)."""
+        return Setpoint(src, comp, m.time_usec, m.group_mlx, m.target_system, list(m.controls), raw)
 
     @staticmethod
-    def _command(m, hdr):
-        return Command(hdr.srcSystem, hdr.srcComponent, m.command,
+    def _command(m, src, comp, raw):
+        return Command(src, comp, m.command,
                        (m.param1, m.param2, m.param3, m.param4, m.param5, m.param6, m.param7),
-                       m.target_system, m.target_component, bytes(m._msgbuf))
+                       m.target_system, m.target_component, raw)
 
     @staticmethod
-    def _param_list(m, hdr):
-        return ParamRequest("list", hdr.srcSystem, hdr.srcComponent, m.target_system, "", -1, bytes(m._msgbuf))
+    def _param_list(m, src, comp, raw):
+        return ParamRequest("list", src, comp, m.target_system, "", -1, raw)
 
     @staticmethod
-    def _param_read(m, hdr):
-        return ParamRequest("read", hdr.srcSystem, hdr.srcComponent, m.target_system, _param_name(m.param_id),
-                            m.param_index, bytes(m._msgbuf))
+    def _param_read(m, src, comp, raw):
+        return ParamRequest("read", src, comp, m.target_system, _param_name(m.param_id),
+                            m.param_index, raw)
 
     @staticmethod
-    def _param_set(m, hdr):
-        return ParamRequest("set", hdr.srcSystem, hdr.srcComponent, m.target_system, _param_name(m.param_id), -1,
-                            bytes(m._msgbuf))
+    def _param_set(m, src, comp, raw):
+        return ParamRequest("set", src, comp, m.target_system, _param_name(m.param_id), -1,
+                            raw)
 
     @staticmethod
-    def _mission_list(m, hdr):
-        return MissionRequest(hdr.srcSystem, hdr.srcComponent, m.target_system, m.mission_type, bytes(m._msgbuf))
+    def _mission_list(m, src, comp, raw):
+        return MissionRequest(src, comp, m.target_system, m.mission_type, raw)
 
 
 def _param_name(raw) -> str:

@@ -67,7 +67,7 @@ from .failsafe import FailsafeGains, failsafe_inputs, on_ground
 from .groundtruth import COLUMNS, groundtruth_row
 from .plant import PlantSim
 from .telemetry import fields_from_sensors
-from .transport import UdpTransport, parse_address
+from vehicle_interface.transport import Transport, parse_address
 
 EXIT_OK = 0
 EXIT_GAVE_UP = 3
@@ -83,6 +83,11 @@ class RunOptions:
     start_yaw_deg: float = 0.0
     log_dir: Path = Path("runs/plant")
     config_path: str | None = None           # for the summary only
+
+
+def lockstep_spin_wait_s(clock) -> float:
+    """How long the transport polls before it sleeps: clock.spin_wait_wall_s in lockstep, never in realtime."""
+    return clock.spin_wait_wall_s if clock.mode == "lockstep" else 0.0
 
 
 def start_state(start_ned_m, start_yaw_deg: float):
@@ -150,7 +155,7 @@ def _wall_us() -> int:
 class PlantProcess:
     """One run of the vehicle process. `run()` returns the exit code."""
 
-    def __init__(self, cfg: PlantConfig, vehicle: VehicleParams, opts: RunOptions, transport: UdpTransport,
+    def __init__(self, cfg: PlantConfig, vehicle: VehicleParams, opts: RunOptions, transport: Transport,
                  err=None, out=None):
         self.cfg, self.vehicle, self.opts = cfg, vehicle, opts
         self.transport = transport
@@ -197,8 +202,7 @@ class PlantProcess:
         self.failsafe_active = False
         self.failsafe = {"entries": 0, "first_entry_t_s": None, "frames": 0, "touchdown_disarm_t_s": None}
         self._fs_gains = FailsafeGains()
-        self._spin_s = cfg.clock.spin_wait_wall_s if cfg.clock.mode == "lockstep" else 0.0
-        self.answers_while_polling = 0
+        self._spin_s = getattr(transport, "spin_wait_s", 0.0)     # the transport polls that long, then sleeps
 
     # -- main ------------------------------------------------------------------------------------------------------
 
@@ -348,18 +352,7 @@ class PlantProcess:
         # First look without select() and without draining: usually the answer is already waiting (on one CPU
         # the controller ran while this process was preempted in sendto). Whatever else came along is read,
         # logged and acted on at the next look.
-        got = tr.recv_one()
-        if got is None and self._spin_s > 0.0:
-            # the controller has a CPU of its own: poll instead of sleeping (a sleeping CPU takes ~0.1 ms to wake
-            # on a VM; the answer usually comes within that), then sleep in select() as below
-            perf = time.perf_counter
-            end = perf() + self._spin_s
-            recv_one = tr.recv_one
-            while got is None and perf() < end and self._stop_signal is None:
-                got = recv_one()
-            if got is not None:
-                self.answers_while_polling += 1
-        batch = (got,) if got is not None else ()
+        batch = tr.recv(0.0)
         while True:
             if batch:
                 t_rx = mono()
@@ -382,8 +375,8 @@ class PlantProcess:
             else:
                 now = mono()
                 timeout = min(last_send + resend, t_sent + give_up) - now
-                if tr.wait(timeout):
-                    batch = tr.recv_all()
+                batch = tr.recv(timeout if timeout > 0.0 else 0.0)
+                if batch:
                     continue
             if self._stop_signal is not None:
                 self.wait_wall_s += mono() - t_sent
@@ -419,12 +412,10 @@ class PlantProcess:
             now = mono()
             if now >= deadline or self._stop_signal is not None:
                 return
-            readable = tr.wait(deadline - now)
+            batch = tr.recv(deadline - now)
             t_rx = mono()
             self.wait_wall_s += t_rx - now
-            if not readable:
-                continue
-            for data, addr in tr.recv_all():
+            for data, addr in batch:
                 for sp in self._handle_datagram(data, addr):
                     self._realtime_setpoint(sp, t_rx)
 
@@ -662,7 +653,7 @@ class PlantProcess:
                           "ignored_by_reason": dict(self.ignored), "rejected_nonfinite": self.rejected_nonfinite},
             "malformed_datagrams": self.malformed,
             "resends": self.resends,
-            "lockstep_wait": {"spin_wait_wall_s": self._spin_s, "answers_while_polling": self.answers_while_polling,
+            "lockstep_wait": {"spin_wait_wall_s": self._spin_s, "answers_while_polling": getattr(self.transport, "spin_hits", 0),
                               "cpus": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None},
             "latency_ms": lat_ms,
             "missed_frames": self.missed_frames if cfg.clock.mode == "realtime" else None,
@@ -676,7 +667,7 @@ class PlantProcess:
                     "frame_rate_hz": cfg.frame_rate_hz, "physics_rate_hz": cfg.physics_rate_hz,
                     "duration_s": self.opts.duration_s, "start_ned_m": list(self.opts.start_ned_m),
                     "start_yaw_deg": self.opts.start_yaw_deg, "config": self.opts.config_path,
-                    "listen_port": self.transport.port, "controller_address": cfg.mavlink.controller_address,
+                    "listen_port": _port(self.transport.address), "controller_address": cfg.mavlink.controller_address,
                     "gcs_address": cfg.mavlink.gcs_address, "system_id": cfg.mavlink.system_id,
                     "controller_system_id": cfg.mavlink.controller_system_id,
                     "resend_after_wall_s": cfg.clock.resend_after_wall_s,
@@ -694,6 +685,11 @@ class PlantProcess:
     @property
     def log_paths(self) -> dict:
         return {"groundtruth": self.gt.path, "telemetry": self.tlog.path, "summary": self.summary_path}
+
+
+def _port(address):
+    """The listening port of a UDP address (host, port); an in-memory endpoint's name as it is."""
+    return address[1] if isinstance(address, tuple) else address
 
 
 def _percentile(sorted_values, q: float) -> float:

@@ -9,7 +9,6 @@ import json
 import math
 import signal
 import socket
-import threading
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -24,8 +23,8 @@ from offboard_ctrl.config import load_controller_config, load_vehicle_model
 from offboard_ctrl.controllers import FeedbackLinearizingController, RbfCentres, Reference
 from offboard_ctrl.links import SitlActuatorLink
 from offboard_ctrl.process import ControllerProcess, LoopOptions, RunLog
-from offboard_ctrl.transport import MemoryTransport, UdpTransport
 from offboard_ctrl.waypoints import load_mission
+from vehicle_interface.transport import MemoryTransport
 
 from vehiclepeer import (HOVER_MISSION, REPO, VehiclePeer, f32, frame_datagrams, free_udp_port, pack,
                          hover_measurement, start_controller, stop)
@@ -67,56 +66,6 @@ def run_cli(*args, log_dir, timeout_s=20.0):
 
 def texts(peer, severity=None):
     return [m.text for m in peer.messages("STATUSTEXT") if severity is None or m.severity == severity]
-
-
-# ---------------------------------------------------------------------------------------------------------
-# Transports: one contract, every implementation
-# ---------------------------------------------------------------------------------------------------------
-def _udp_pair(spin_wait_s=0.0):
-    a, b = UdpTransport(0, spin_wait_s=spin_wait_s), UdpTransport(0, spin_wait_s=spin_wait_s)
-    b.remote = a.address
-    return a, b
-
-
-@pytest.fixture(params=["udp", "udp-polling", "memory"])
-def transport_pair(request):
-    if request.param == "memory":
-        a, b = MemoryTransport.pair()
-    else:
-        a, b = _udp_pair(0.002 if request.param == "udp-polling" else 0.0)
-    yield a, b
-    a.close()
-    b.close()
-
-
-def test_transport_contract(transport_pair):
-    a, b = transport_pair
-    t0 = time.monotonic()
-    assert b.recv(0.05) == []                                    # times out empty ...
-    assert 0.03 <= time.monotonic() - t0 < 1.0                    # ... after about the timeout
-    assert b.recv(0.0) == []                                     # a zero timeout does not block
-    for i in range(5):
-        a.send(b"datagram %d" % i, b.address)
-    got = b.recv(1.0)
-    deadline = time.monotonic() + 1.0
-    while len(got) < 5 and time.monotonic() < deadline:
-        got += b.recv(0.1)
-    assert [d for d, _ in got] == [b"datagram %d" % i for i in range(5)]   # in order, boundaries kept
-    src = got[0][1]
-    assert src == a.address
-    b.send(b"reply", src)                                        # the source address is replyable
-    assert a.recv(1.0) == [(b"reply", b.address)]
-    b.send(b"default peer")                                      # addr=None: the transport's default peer
-    assert [d for d, _ in a.recv(1.0)] == [b"default peer"]
-
-
-def test_udp_transport_port_in_use_fails():
-    a = UdpTransport(0)
-    try:
-        with pytest.raises(OSError):
-            UdpTransport(a.address[1])
-    finally:
-        a.close()
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -522,31 +471,6 @@ def test_port_in_use_exits_2(tmp_path):
     assert rc == 2
     assert str(port) in err and "in use" in err
     assert len(err.strip().splitlines()) == 1
-
-
-def test_polling_transport_gets_a_datagram_sent_while_it_polls(monkeypatch):
-    import offboard_ctrl.transport as tr
-
-    def no_sleeping(*_args):
-        raise AssertionError("select() called: the transport slept instead of polling")
-
-    a, b = _udp_pair(spin_wait_s=0.5)
-    try:
-        monkeypatch.setattr(tr.select, "select", no_sleeping)
-        timer = threading.Timer(0.01, lambda: a.send(b"late", b.address))
-        timer.start()
-        got = b.recv(1.0)                          # arrives 10 ms into the 0.5 s poll: no select() needed
-        timer.join()
-        assert [d for d, _ in got] == [b"late"]
-        monkeypatch.undo()
-        t0 = time.monotonic()
-        assert b.recv(0.01) == []                  # a timeout shorter than the poll still bounds the wait
-        assert time.monotonic() - t0 < 0.25
-        with pytest.raises(ValueError, match="spin_wait_s"):
-            UdpTransport(0, spin_wait_s=float("nan"))
-    finally:
-        a.close()
-        b.close()
 
 
 @pytest.mark.parametrize("value", ["nan", "-0.001", "1"])

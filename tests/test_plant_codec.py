@@ -11,13 +11,14 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_plant import codec as mc
+from vehicle_interface import mavlink2 as m2
 from sitl_plant.config import load_plant_config
 from sitl_plant.telemetry import TelemetryFields
 
 CFG = load_plant_config()
 NAN, INF = float("nan"), float("inf")
 
-pytestmark = pytest.mark.skipif(mc._crc16 is None, reason="fastcrc not installed: pymavlink packs everything")
+pytestmark = pytest.mark.skipif(m2.crc16 is None, reason="fastcrc not installed: pymavlink packs everything")
 
 
 def _float(rng):
@@ -50,7 +51,7 @@ def test_packers_equal_pymavlink_through_the_sequence_wraparound(monkeypatch):
     fast = mc.PlantCodec(CFG.mavlink)
     slow = mc.PlantCodec(CFG.mavlink)
     rng = random.Random(7)
-    crc = mc._crc16
+    crc = m2.crc16
     seen_seq = set()
     for i in range(700):
         t = rng.choice([0, 1, 999, 2**32 - 1, 2**32 + 5, 2**63 + 17, rng.randrange(0, 10**9)])
@@ -64,11 +65,11 @@ def test_packers_equal_pymavlink_through_the_sequence_wraparound(monkeypatch):
         else:
             got = fast.encode_frame(f) if name == "frame" else (
                 fast.heartbeat(armed, state) if name == "heartbeat" else getattr(fast, name)(f))
-            monkeypatch.setattr(mc, "_crc16", None)
+            monkeypatch.setattr(m2, "crc16", None)
             try:
                 want = _reference(slow, name, f, armed, state)
             finally:
-                monkeypatch.setattr(mc, "_crc16", crc)
+                monkeypatch.setattr(m2, "crc16", crc)
         assert got == want, (i, name, f)
         for msg in (got if isinstance(got, tuple) else (got,)):
             seen_seq.add(msg[4])
@@ -97,12 +98,12 @@ def test_frame_bytes_equal_a_fresh_pymavlink_encoder():
 
 def _setpoint_reference(datagram):
     """What the pymavlink path of PlantCodec.decode gives."""
-    crc = mc._crc16
-    mc._crc16 = None
+    crc = m2.crc16
+    m2.crc16 = None
     try:
         return mc.PlantCodec(CFG.mavlink).decode(datagram)
     finally:
-        mc._crc16 = crc
+        m2.crc16 = crc
 
 
 def _same(a, b):
@@ -134,5 +135,5 @@ def test_setpoint_fast_decoder_equals_pymavlink():
     # a payload longer than the dialect's (extension fields of a newer one) is cut, as pymavlink does
     payload = mavlink.MAVLink_set_actuator_control_target_message.unpacker.pack(5, *([0.5] * 8), 0, 1, 1) + b"\x07\x08"
     body = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 3, 2, 191, 139, 0) + payload
-    long = body + struct.pack("<H", mc._crc16(bytes((168,)), mc._crc16(body[1:], 0xFFFF)))
+    long = body + struct.pack("<H", m2.crc16(bytes((168,)), m2.crc16(body[1:], 0xFFFF)))
     assert codec.decode(long)[0].time_usec == 5 and _same(codec.decode(long), _setpoint_reference(long))

@@ -18,7 +18,7 @@ from sitl_plant.groundtruth import COLUMNS, groundtruth_row
 from sitl_plant.plant import PlantSim
 from sitl_plant.process import start_state
 from sitl_plant.telemetry import TelemetryFields, fields_from_sensors
-from sitl_plant.transport import parse_address
+from vehicle_interface.transport import parse_address
 
 CFG = load_plant_config()
 VEHICLE = load_vehicle()

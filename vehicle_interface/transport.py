@@ -1,17 +1,10 @@
-"""Datagram transports: the only module on the controller side that owns a socket.
+"""Datagram transports: the only code of either process that owns a socket. They know nothing of MAVLink.
 
-A transport moves opaque datagrams; it knows nothing of MAVLink. `recv(timeout_s)` waits at most
-`timeout_s` for the first datagram and returns at least that one (UDP: exactly one; the rest of a burst
-at the next calls, without waiting). Addresses are opaque to callers: whatever `recv`
-returns as the source address can be passed back to `send` to reply.
-
-- `UdpTransport(listen_port, host, spin_wait_s=0)`: a UDP socket bound to host:listen_port (port 0: an
-  ephemeral port, see `.address`). No SO_REUSEADDR, so a port that is in use fails loudly (OSError EADDRINUSE).
-  With spin_wait_s > 0, `recv` polls the socket that long before it sleeps in select(): for a lockstep peer on
-  another CPU (a sleeping CPU takes ~0.1 ms to wake on a VM); never worth it on a shared CPU.
-- `MemoryTransport.pair()`: two connected in-memory endpoints for tests (thread-safe).
-
-One contract test (tests/test_ctrl_process.py) runs against both.
+`Transport`: send(data, addr=None) (None: the default peer), recv(timeout_s) -> [(data, source)] (waits at most
+timeout_s for the first datagram; UDP returns exactly one, the rest of a burst at the next calls), resolve(addr)
+(a configured address -> what send takes), address, close(). Sources are replyable. `UdpTransport` (binding a
+port in use raises TransportError naming host, port and reason; spin_wait_s > 0 polls that long before
+sleeping in select()) and `MemoryTransport.pair()` (in-memory, thread-safe) pass one contract test.
 """
 from __future__ import annotations
 
@@ -24,6 +17,33 @@ import threading
 import time
 from typing import Protocol
 
+# errors a sendto/recvfrom may report about an earlier datagram (ICMP): not fatal, the peer may come back
+_PEER_GONE = (errno.ECONNREFUSED, errno.EHOSTUNREACH, errno.ENETUNREACH, errno.EHOSTDOWN, errno.ECONNRESET,
+              errno.ENOBUFS)
+
+
+class TransportError(OSError):
+    """The endpoint could not be set up (the port is in use, a host does not resolve)."""
+
+    def __str__(self):
+        return self.strerror or super().__str__()
+
+
+def parse_address(text: str | None) -> tuple | None:
+    """'HOST:PORT' -> (host, port); 'none' or empty -> None. ValueError on anything else."""
+    if text is None or text.strip().lower() in ("", "none"):
+        return None
+    host, sep, port = text.strip().rpartition(":")
+    if not sep or not host:
+        raise ValueError(f"expected HOST:PORT or 'none', got {text!r}")
+    try:
+        port_n = int(port)
+    except ValueError:
+        raise ValueError(f"expected HOST:PORT or 'none', got {text!r}") from None
+    if not 0 < port_n < 65536:
+        raise ValueError(f"port out of range in {text!r}")
+    return (host.strip("[]"), port_n)
+
 
 class Transport(Protocol):
     address: object
@@ -34,6 +54,9 @@ class Transport(Protocol):
     def recv(self, timeout_s: float) -> list[tuple[bytes, object]]:
         """Datagrams received within `timeout_s` (at least one unless the wait timed out), with their sources."""
 
+    def resolve(self, addr):
+        """A configured address (UDP: (host, port)) as `send` takes it."""
+
     def close(self) -> None:
         """Release the endpoint; further calls are errors."""
 
@@ -41,29 +64,47 @@ class Transport(Protocol):
 class UdpTransport:
     """UDP on one bound socket (a MAVLink 'udp server': replies go to whatever address the caller names)."""
 
-    RCVBUF_BYTES = 1 << 20
+    BUF_BYTES = 1 << 20
 
     def __init__(self, listen_port: int, host: str = "127.0.0.1", remote: tuple | None = None,
                  spin_wait_s: float = 0.0):
         if not (spin_wait_s >= 0.0 and math.isfinite(spin_wait_s)):
             raise ValueError(f"spin_wait_s must be a finite number >= 0, got {spin_wait_s!r}")
         self.spin_wait_s = spin_wait_s
-        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.send_errors = 0                    # datagrams not sent: peer unreachable, send buffer full
+        self.spin_hits = 0                      # datagrams that arrived while polling
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
-            try:
-                self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, self.RCVBUF_BYTES)
-            except OSError:
-                pass
-            self._sock.bind((host, listen_port))
-        except OSError:
-            self._sock.close()
-            raise
-        self._sock.setblocking(False)
-        self.address = self._sock.getsockname()
+            for opt in (socket.SO_RCVBUF, socket.SO_SNDBUF):
+                try:
+                    sock.setsockopt(socket.SOL_SOCKET, opt, self.BUF_BYTES)
+                except OSError:
+                    pass
+            sock.bind((host, listen_port))      # no SO_REUSEADDR: a port in use fails loudly
+        except OSError as exc:
+            sock.close()
+            reason = "address already in use" if exc.errno == errno.EADDRINUSE else (exc.strerror or str(exc))
+            raise TransportError(exc.errno, f"cannot listen on UDP {host}:{listen_port}: {reason}") from None
+        sock.setblocking(False)
+        self._sock = sock
+        self.address = sock.getsockname()
         self.remote = remote
-        self._recvfrom = self._sock.recvfrom
-        self._sendto = self._sock.sendto
-        self._fd = [self._sock]
+        self._recvfrom = sock.recvfrom
+        self._sendto = sock.sendto
+        self._fd = [sock]
+        self._resolved: dict = {}
+
+    def resolve(self, addr):
+        """(host, port) resolved once (a hostname lookup per datagram would cost milliseconds)."""
+        got = self._resolved.get(addr)
+        if got is None:
+            try:
+                got = socket.getaddrinfo(addr[0], addr[1], socket.AF_INET, socket.SOCK_DGRAM)[0][4]
+            except OSError as exc:
+                raise TransportError(exc.errno, f"cannot resolve {addr[0]}:{addr[1]}: {exc.strerror or exc}") \
+                    from None
+            self._resolved[addr] = got
+        return got
 
     def send(self, data: bytes, addr=None) -> None:
         addr = addr if addr is not None else self.remote
@@ -71,11 +112,12 @@ class UdpTransport:
             raise ValueError("UdpTransport.send: no address and no default remote")
         try:
             self._sendto(data, addr)
-        except BlockingIOError:
-            pass            # the kernel's send buffer is full: a datagram may be lost, like on the wire
+        except (BlockingIOError, InterruptedError):
+            self.send_errors += 1       # the kernel's send buffer is full: a datagram may be lost, like on the wire
         except OSError as exc:
-            if exc.errno not in (errno.ECONNREFUSED, errno.ENOBUFS):
-                raise       # ECONNREFUSED: an ICMP for an earlier datagram; the peer may come back
+            if exc.errno not in _PEER_GONE and not isinstance(exc, ConnectionError):
+                raise
+            self.send_errors += 1
 
     def recv(self, timeout_s: float) -> list[tuple[bytes, object]]:
         """The first datagram, waiting at most timeout_s for it (polling for up to spin_wait_s of that, then
@@ -86,13 +128,14 @@ class UdpTransport:
         while True:
             try:
                 return [recvfrom(65535)]
-            except BlockingIOError:
+            except (BlockingIOError, InterruptedError):
                 if timeout_s <= 0.0:
                     return []
                 if self.spin_wait_s > 0.0:
                     t0 = time.monotonic()
                     got = self._spin(min(self.spin_wait_s, timeout_s))
                     if got is not None:
+                        self.spin_hits += 1
                         return [got]
                     timeout_s -= time.monotonic() - t0          # the time really spent (preemption included)
                     if timeout_s <= 0.0:
@@ -100,8 +143,10 @@ class UdpTransport:
                 if not select.select(self._fd, (), (), timeout_s)[0]:
                     return []
                 timeout_s = 0.0
-            except ConnectionRefusedError:
-                continue    # ICMP port unreachable for something we sent: not a datagram
+            except OSError as exc:
+                if exc.errno not in _PEER_GONE and not isinstance(exc, ConnectionError):
+                    raise
+                # an ICMP error for something we sent: not a datagram
 
     def _spin(self, spin_s: float):
         """The first datagram that arrives within spin_s, polling without sleeping; None if none did."""
@@ -129,6 +174,7 @@ class MemoryTransport:
         self._network: dict = {name: self}
         self.remote = None
         self.closed = False
+        self.send_errors = 0
 
     @classmethod
     def pair(cls, a: str = "mem-a", b: str = "mem-b"):
@@ -136,6 +182,9 @@ class MemoryTransport:
         ta._network = tb._network = {a: ta, b: tb}
         ta.remote, tb.remote = b, a
         return ta, tb
+
+    def resolve(self, addr):
+        return addr
 
     def send(self, data: bytes, addr=None) -> None:
         if self.closed:
@@ -145,6 +194,7 @@ class MemoryTransport:
             raise ValueError("MemoryTransport.send: no address and no default remote")
         peer = self._network.get(addr)
         if peer is None or peer.closed:
+            self.send_errors += 1
             return          # like UDP: nobody listening, the datagram is lost
         with peer._cond:
             peer._queue.append((bytes(data), self.address))

@@ -1,0 +1,158 @@
+"""MAVLink 2 fast path over any pymavlink message class, byte for byte what pymavlink packs and unpacks.
+
+`FastMessage(cls).pack(mav, *values)`: values in cls.ordered_fieldnames order (arrays flattened) -> one unsigned
+MAVLink 2 packet (payload struct, trailing zeros cut to one byte, header, CRC-16/MCRF4XX + CRC_EXTRA, mav.seq
+advanced). `Mavlink2Decoder.decode(datagram)` -> ([(msg_id, src_system, src_component, msg, raw)], ok): unsigned
+MAVLink 2 messages of its fast set come back as records with pymavlink's field names (truncated payloads
+zero-extended); anything else (signed, MAVLink 1, junk, unknown ids) goes through pymavlink's parser, reset per
+datagram. ok is False if any part did not parse. Without pymavlink's C CRC (`crc16` None) pymavlink does it all.
+"""
+from __future__ import annotations
+
+import operator
+import struct
+from collections import namedtuple
+
+from pymavlink.dialects.v20 import common as mavlink
+
+crc16 = getattr(mavlink, "mcrf4xx", None)   # pymavlink's own fastcrc CRC-16/MCRF4XX; None: not installed
+
+HEADER_LEN = 10
+_CRC = struct.Struct("<H")
+_HEAD = struct.Struct("<BBBBBBBHB")
+_MARKER = mavlink.PROTOCOL_MARKER_V2
+_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+_SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+_BadData = mavlink.MAVLink_bad_data
+_MAP = mavlink.mavlink_map
+_tuple_new = tuple.__new__                  # what namedtuple._make does, without its bound-method lookup
+
+
+def fast_packing(mav) -> bool:
+    """True if FastMessage.pack applies to this MAVLink object (C CRC present, no signing)."""
+    return crc16 is not None and not mav.signing.sign_outgoing
+
+
+def crc_ok(data, start: int, body_end: int, crc_extra: int) -> bool:
+    """The packet data[start:body_end + 2] carries the right CRC (over bytes start+1..body_end, plus CRC_EXTRA)."""
+    return crc16(bytes((crc_extra,)), crc16(data[start + 1:body_end], 0xFFFF)) == _CRC.unpack_from(data, body_end)[0]
+
+
+def reset_parser(mav) -> None:
+    """Forget any partial packet in pymavlink's stream parser (datagrams are self-contained)."""
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+    mav.have_prefix_error = False
+
+
+class FastMessage:
+    """One message type: pack as MAVLink_message.pack does, unpack a payload into a record (arrays as tuples)."""
+
+    def __init__(self, cls, fieldnames=None):
+        if fieldnames is not None and list(cls.ordered_fieldnames) != list(fieldnames):
+            raise ValueError(f"{cls.msgname}: wire order is {cls.ordered_fieldnames}, not {list(fieldnames)}")
+        self.cls = cls
+        self.msg_id = cls.id
+        self.crc_extra = cls.crc_extra
+        self._extra = bytes((cls.crc_extra,))
+        self._pack = cls.unpacker.pack
+        self._unpack = cls.unpacker.unpack
+        self.size = cls.unpacker.size
+        self._pad = bytes(self.size)
+        slots, i = {}, 0
+        for name, n in zip(cls.ordered_fieldnames, cls.lengths):
+            slots[name] = i if n == 1 else slice(i, i + n)
+            i += n
+        self.record = namedtuple(cls.msgname, cls.fieldnames)
+        picks = tuple(slots[name] for name in cls.fieldnames)
+        # arrays, or a declaration order unlike the wire's (sorted by size): pick the fields out of the flat tuple
+        self._fields_of = operator.itemgetter(*picks) if picks != tuple(range(len(picks))) else None
+
+    def pack(self, mav, *values) -> bytes:
+        payload = self._pack(*values)
+        payload = payload.rstrip(b"\0") or payload[:1]
+        seq = mav.seq
+        mav.seq = (seq + 1) & 0xFF
+        mid = self.msg_id
+        body = _HEAD.pack(_MARKER, len(payload), 0, 0, seq, mav.srcSystem, mav.srcComponent, mid & 0xFFFF,
+                          mid >> 16) + payload
+        return body + _CRC.pack(crc16(self._extra, crc16(body[1:], 0xFFFF)))
+
+    def unpack(self, payload):
+        """A record of the payload: zero-extended if truncated, cut if longer (extensions newer than the dialect)."""
+        if len(payload) < self.size:
+            payload = bytes(payload) + self._pad[len(payload):]
+        elif len(payload) > self.size:
+            payload = payload[:self.size]
+        flat = self._unpack(payload)
+        return _tuple_new(self.record, flat if self._fields_of is None else self._fields_of(flat))
+
+
+class Mavlink2Decoder:
+    """Datagrams -> messages for one pymavlink MAVLink object (its parser is used for the slow path)."""
+
+    def __init__(self, mav, fast=(), wanted=None):
+        """`fast`: FastMessage of the per-frame types; `wanted`: None (decode all) or the ids to decode: others
+        are CRC-checked and returned with msg None (ids outside the dialect unchecked, also None)."""
+        self.mav = mav
+        mav.robust_parsing = True               # bad bytes come back as MAVLink_bad_data, not exceptions
+        self.fast = {f.msg_id: f for f in fast}
+        self.wanted = None if wanted is None else frozenset(wanted)
+
+    def decode(self, datagram) -> tuple:
+        """([(msg_id, src_system, src_component, msg, raw)], ok) of one datagram: the messages before any part
+        that did not parse, and ok False if one did not."""
+        out = []
+        i, n = 0, len(datagram)
+        fast = self.fast if crc16 is not None and self.mav.signing.secret_key is None else {}
+        wanted = self.wanted
+        while i < n:
+            if datagram[i] != _MARKER or n - i < HEADER_LEN + 2:
+                return self._slow(datagram[i:], out)
+            plen, incompat = datagram[i + 1], datagram[i + 2]
+            body_end = i + HEADER_LEN + plen
+            end = body_end + 2 + (_SIGNATURE_LEN if incompat & _SIGNED else 0)
+            if end > n:
+                return out, False               # truncated
+            msg_id = datagram[i + 7] | (datagram[i + 8] << 8) | (datagram[i + 9] << 16)
+            spec = fast.get(msg_id) if not incompat else None
+            if spec is not None:
+                if not crc_ok(datagram, i, body_end, spec.crc_extra):
+                    return out, False
+                out.append((msg_id, datagram[i + 5], datagram[i + 6], spec.unpack(datagram[i + HEADER_LEN:body_end]),
+                            datagram[i:end]))
+            elif wanted is not None and msg_id not in wanted and not incompat and crc16 is not None:
+                cls = _MAP.get(msg_id)
+                if cls is not None and not crc_ok(datagram, i, body_end, cls.crc_extra):
+                    return out, False
+                out.append((msg_id, datagram[i + 5], datagram[i + 6], None, datagram[i:end]))
+            else:
+                try:
+                    msg = self.mav.decode(bytearray(datagram[i:end]))
+                except Exception:               # MAVError, struct.error, ...: never let bytes kill the loop
+                    return out, False
+                hdr = msg.get_header()
+                out.append((hdr.msgId, hdr.srcSystem, hdr.srcComponent, msg, datagram[i:end]))
+            i = end
+        return out, True
+
+    def _slow(self, data, out: list) -> tuple:
+        """The rest of a datagram through pymavlink's stream parser (MAVLink 1, junk, anything odd)."""
+        mav = self.mav
+        reset_parser(mav)
+        ok = True
+        try:
+            msgs = mav.parse_buffer(data) or []
+        except Exception:
+            msgs, ok = [], False
+        if mav.buf_len() > 0:                   # a truncated message left in the parser
+            ok = False
+        for msg in msgs:
+            if isinstance(msg, _BadData):
+                ok = False
+                continue
+            hdr = msg.get_header()
+            out.append((hdr.msgId, hdr.srcSystem, hdr.srcComponent, msg, bytes(msg.get_msgbuf())))
+        reset_parser(mav)
+        return out, ok and bool(msgs)
