@@ -36,7 +36,8 @@ class MavlinkCodec:
         """`wanted`: message ids to decode; others (CRC-checked like every message) come back with message
         None, which saves pymavlink's 10-20 us on each stream message a link ignores. None: decode all."""
         self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
-        self._decoder = Mavlink2Decoder(self.mav, fast=[FastMessage(cls) for cls in FAST_MESSAGES], wanted=wanted)
+        self._decoder = Mavlink2Decoder(self.mav, fast=[FastMessage(cls) for cls in FAST_MESSAGES], wanted=wanted,
+                                        raw=False)
         self.malformed = 0                      # datagrams with anything that did not parse
         self.decoded = 0                        # messages decoded
         self._heartbeat = mavlink2.MAVLink_heartbeat_message(
@@ -53,7 +54,7 @@ class MavlinkCodec:
         if not ok:
             self.malformed += 1
         self.decoded += len(msgs)
-        return [m[:4] for m in msgs]
+        return msgs
 
     # -- encoding ------------------------------------------------------------------------------------------
     def _pack(self, msg) -> bytes:

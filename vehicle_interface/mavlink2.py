@@ -64,10 +64,20 @@ class FastMessage:
         for name, n in zip(cls.ordered_fieldnames, cls.lengths):
             slots[name] = i if n == 1 else slice(i, i + n)
             i += n
-        self.record = namedtuple(cls.msgname, cls.fieldnames)
+        self.record = record = namedtuple(cls.msgname, cls.fieldnames)
         picks = tuple(slots[name] for name in cls.fieldnames)
         # arrays, or a declaration order unlike the wire's (sorted by size): pick the fields out of the flat tuple
-        self._fields_of = operator.itemgetter(*picks) if picks != tuple(range(len(picks))) else None
+        fields_of = operator.itemgetter(*picks) if picks != tuple(range(len(picks))) else None
+        size, pad, unpack = self.size, self._pad, self._unpack
+
+        def unpack_payload(payload):
+            """A record of the payload: zero-extended if truncated, cut if longer (extensions newer than the
+            dialect)."""
+            if len(payload) != size:
+                payload = (bytes(payload) + pad)[:size]
+            flat = unpack(payload)
+            return _tuple_new(record, flat if fields_of is None else fields_of(flat))
+        self.unpack = unpack_payload
 
     def pack(self, mav, *values) -> bytes:
         payload = self._pack(*values)
@@ -79,34 +89,30 @@ class FastMessage:
                           mid >> 16) + payload
         return body + _CRC.pack(crc16(self._extra, crc16(body[1:], 0xFFFF)))
 
-    def unpack(self, payload):
-        """A record of the payload: zero-extended if truncated, cut if longer (extensions newer than the dialect)."""
-        if len(payload) < self.size:
-            payload = bytes(payload) + self._pad[len(payload):]
-        elif len(payload) > self.size:
-            payload = payload[:self.size]
-        flat = self._unpack(payload)
-        return _tuple_new(self.record, flat if self._fields_of is None else self._fields_of(flat))
-
 
 class Mavlink2Decoder:
     """Datagrams -> messages for one pymavlink MAVLink object (its parser is used for the slow path)."""
 
-    def __init__(self, mav, fast=(), wanted=None):
+    def __init__(self, mav, fast=(), wanted=None, raw=True):
         """`fast`: FastMessage of the per-frame types; `wanted`: None (decode all) or the ids to decode: others
-        are CRC-checked and returned with msg None (ids outside the dialect unchecked, also None)."""
+        are CRC-checked and returned with msg None (ids outside the dialect unchecked, also None); `raw` False:
+        4-tuples without the message's bytes."""
         self.mav = mav
         mav.robust_parsing = True               # bad bytes come back as MAVLink_bad_data, not exceptions
-        self.fast = {f.msg_id: f for f in fast}
+        self.fast = {f.msg_id: (f._extra, f.unpack) for f in fast}
         self.wanted = None if wanted is None else frozenset(wanted)
+        self.raw = raw
 
     def decode(self, datagram) -> tuple:
         """([(msg_id, src_system, src_component, msg, raw)], ok) of one datagram: the messages before any part
         that did not parse, and ok False if one did not."""
         out = []
+        append = out.append
         i, n = 0, len(datagram)
-        fast = self.fast if crc16 is not None and self.mav.signing.secret_key is None else {}
-        wanted = self.wanted
+        crc = crc16
+        fast = self.fast if crc is not None and self.mav.signing.secret_key is None else {}
+        wanted, raw = self.wanted, self.raw
+        crc_at = _CRC.unpack_from
         while i < n:
             if datagram[i] != _MARKER or n - i < HEADER_LEN + 2:
                 return self._slow(datagram[i:], out)
@@ -118,22 +124,26 @@ class Mavlink2Decoder:
             msg_id = datagram[i + 7] | (datagram[i + 8] << 8) | (datagram[i + 9] << 16)
             spec = fast.get(msg_id) if not incompat else None
             if spec is not None:
-                if not crc_ok(datagram, i, body_end, spec.crc_extra):
+                if crc(spec[0], crc(datagram[i + 1:body_end], 0xFFFF)) != crc_at(datagram, body_end)[0]:
                     return out, False
-                out.append((msg_id, datagram[i + 5], datagram[i + 6], spec.unpack(datagram[i + HEADER_LEN:body_end]),
-                            datagram[i:end]))
-            elif wanted is not None and msg_id not in wanted and not incompat and crc16 is not None:
+                msg = spec[1](datagram[i + HEADER_LEN:body_end])
+            elif wanted is not None and msg_id not in wanted and not incompat and crc is not None:
                 cls = _MAP.get(msg_id)
                 if cls is not None and not crc_ok(datagram, i, body_end, cls.crc_extra):
                     return out, False
-                out.append((msg_id, datagram[i + 5], datagram[i + 6], None, datagram[i:end]))
+                msg = None
             else:
                 try:
                     msg = self.mav.decode(bytearray(datagram[i:end]))
                 except Exception:               # MAVError, struct.error, ...: never let bytes kill the loop
                     return out, False
                 hdr = msg.get_header()
-                out.append((hdr.msgId, hdr.srcSystem, hdr.srcComponent, msg, datagram[i:end]))
+                append((hdr.msgId, hdr.srcSystem, hdr.srcComponent, msg, datagram[i:end]) if raw
+                       else (hdr.msgId, hdr.srcSystem, hdr.srcComponent, msg))
+                i = end
+                continue
+            append((msg_id, datagram[i + 5], datagram[i + 6], msg, datagram[i:end]) if raw
+                   else (msg_id, datagram[i + 5], datagram[i + 6], msg))
             i = end
         return out, True
 
@@ -153,6 +163,7 @@ class Mavlink2Decoder:
                 ok = False
                 continue
             hdr = msg.get_header()
-            out.append((hdr.msgId, hdr.srcSystem, hdr.srcComponent, msg, bytes(msg.get_msgbuf())))
+            out.append((hdr.msgId, hdr.srcSystem, hdr.srcComponent, msg, bytes(msg.get_msgbuf())) if self.raw
+                       else (hdr.msgId, hdr.srcSystem, hdr.srcComponent, msg))
         reset_parser(mav)
         return out, ok and bool(msgs)
