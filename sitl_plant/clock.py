@@ -1,0 +1,180 @@
+"""The plant's clock: when a frame is stepped and with which setpoint (rules: docs/protocol.md, Clocks).
+
+Lockstep: `await_answer(time_usec, frame)` waits for the setpoint stamped time_usec, re-sends the frame after
+resend_after_wall_s, gives up after give_up_after_wall_s (None), and returns its controls or HELD (non-finite:
+keep the previous setpoint). Realtime: `serve_until(deadline)` serves the link until a wall-clock deadline,
+recording latencies and the latest valid setpoint; `realtime_inputs(timeout_us)` applies it, or flies the
+failsafe after timeout_us of simulated silence. Counters feed summary.json.
+"""
+from __future__ import annotations
+
+import time
+
+from . import codec as mc
+from .failsafe import FailsafeGains, failsafe_inputs, on_ground
+
+HELD = object()           # lockstep: the frame's answer was rejected, keep the previous setpoint
+RING = 256                # realtime: frames remembered for latency matching
+
+
+class PlantClock:
+    def __init__(self, clock_cfg, link, plant, vehicle_params, frame_us: int, say, stopped, set_armed,
+                 give_up_note: str = ""):
+        self.cfg, self.link, self.plant, self.vehicle_params = clock_cfg, link, plant, vehicle_params
+        self.frame_us = frame_us
+        self._say, self._stopped, self._set_armed, self._give_up_note = say, stopped, set_armed, give_up_note
+        self.accepted = 0
+        self.rejected_nonfinite = 0
+        self.resends = 0
+        self.latencies = []
+        self.wait_wall_s = 0.0
+        self.gave_up = False
+        self.missed_frames = 0
+        self.clock_slips = 0
+        # realtime state
+        self.latest = None                     # latest valid controls
+        self.latest_dirty = False
+        self.last_valid_sim_us = 0
+        self.failsafe_active = False
+        self.failsafe = {"entries": 0, "first_entry_t_s": None, "frames": 0, "touchdown_disarm_t_s": None}
+        self._fs_gains = FailsafeGains()
+        self.ring_t = [-1] * RING
+        self.ring_sent = [0.0] * RING
+        self.ring_ok = [True] * RING
+
+    # -- lockstep: wait for the answer to one frame ----------------------------------------------------------------
+
+    def await_answer(self, time_usec: int, frame):
+        """Controls of the setpoint stamped `time_usec` (or HELD), None on stop or give-up."""
+        link = self.link
+        mono = time.monotonic
+        resend, give_up = self.cfg.resend_after_wall_s, self.cfg.give_up_after_wall_s
+        t_sent = last_send = mono()
+        next_notice = t_sent + min(1.0, 0.5 * give_up)     # first notice early enough to precede a give-up
+        # First look without waiting: usually the answer is already there (on one CPU the controller ran while
+        # this process was preempted in sendto). Later waits poll first if the transport does (spin_wait_s).
+        batch = link.recv(0.0)
+        while True:
+            if batch:
+                t_rx = mono()
+                answer = self._answer_in(batch, time_usec)
+                if answer is not None:
+                    self.wait_wall_s += t_rx - t_sent
+                    self.latencies.append(t_rx - t_sent)
+                    if mc.controls_finite(answer.controls):
+                        self.accepted += 1
+                        return answer.controls
+                    self.rejected_nonfinite += 1
+                    return HELD
+                batch = ()
+            else:
+                timeout = min(last_send + resend, t_sent + give_up) - mono()
+                batch = link.recv(timeout if timeout > 0.0 else 0.0)
+                if batch:
+                    continue
+            if self._stopped():
+                self.wait_wall_s += mono() - t_sent
+                return None
+            now = mono()
+            waited = now - t_sent
+            if waited >= give_up:
+                self.wait_wall_s += waited
+                self._give_up(time_usec, waited)
+                return None
+            if now - last_send >= resend:
+                link.send_frame(frame)
+                self.resends += 1
+                last_send = now
+            if now >= next_notice:
+                self._say(f"waiting for controller at t={time_usec * 1e-6:.3f} s (no setpoint for {waited:.1f} s)")
+                link.send_heartbeat()
+                next_notice = now + 1.0
+
+    def _answer_in(self, batch, time_usec: int):
+        """The first setpoint stamped time_usec in these datagrams (all of them handled); others are stale."""
+        link = self.link
+        answer = None
+        for data, addr in batch:
+            for sp in link.handle_datagram(data, addr):
+                if answer is None and sp.time_usec == time_usec:
+                    answer = sp
+                else:
+                    link.ignored["stale_time"] += 1
+        return answer
+
+    def _give_up(self, time_usec: int, waited: float):
+        self.gave_up = True
+        link = self.link
+        host, port = link.ctrl_addr if isinstance(link.ctrl_addr, tuple) else (link.ctrl_addr, "")
+        self._say(f"giving up: no setpoint from the controller (system {link.ctrl_sysid}, frames sent to "
+                  f"{host}:{port}) for the frame at t={time_usec * 1e-6:.3f} s after {waited:.1f} s of wall "
+                  f"time{self._give_up_note}")
+
+    # -- realtime: serve the link until a deadline, choose the inputs ----------------------------------------------
+
+    def serve_until(self, deadline: float):
+        link = self.link
+        mono = time.monotonic
+        while True:
+            now = mono()
+            if now >= deadline or self._stopped():
+                return
+            batch = link.recv(deadline - now)
+            t_rx = mono()
+            self.wait_wall_s += t_rx - now
+            for data, addr in batch:
+                for sp in link.handle_datagram(data, addr):
+                    self._realtime_setpoint(sp, t_rx)
+
+    def sent(self, k: int, time_usec: int, answered: bool = False):
+        """Frame k (stamped time_usec) went out now; `answered`: its setpoint is already in (the handshake)."""
+        i = k % RING
+        self.ring_t[i], self.ring_ok[i] = time_usec, answered
+        self.ring_sent[i] = time.monotonic()
+
+    def count_missed(self, k: int):
+        """Frame k is over: count it missed if its setpoint never arrived."""
+        if k >= 0 and not self.ring_ok[k % RING]:
+            self.missed_frames += 1
+
+    def _realtime_setpoint(self, sp, t_rx: float):
+        i = (sp.time_usec // self.frame_us) % RING if self.frame_us else 0
+        if self.ring_t[i] == sp.time_usec and not self.ring_ok[i]:
+            self.ring_ok[i] = True
+            self.latencies.append(t_rx - self.ring_sent[i])
+        if not mc.controls_finite(sp.controls):
+            self.rejected_nonfinite += 1
+            return
+        self.accepted += 1
+        self.latest = sp.controls
+        self.latest_dirty = True
+        self.last_valid_sim_us = self.plant.time_us
+
+    def realtime_inputs(self, timeout_us: int):
+        plant = self.plant
+        silent_us = plant.time_us - self.last_valid_sim_us
+        if silent_us > timeout_us:
+            if not self.failsafe_active:
+                self.failsafe_active = True
+                self.failsafe["entries"] += 1
+                if self.failsafe["first_entry_t_s"] is None:
+                    self.failsafe["first_entry_t_s"] = plant.time_s
+                self._say(f"failsafe at t={plant.time_s:.3f} s: no setpoint for {silent_us * 1e-6:.2f} s of "
+                          f"simulated time: level-and-descend hold ({self._fs_gains.descend_m_s} m/s down), "
+                          f"disarm on touchdown")
+            self.failsafe["frames"] += 1
+            if plant.armed:
+                if on_ground(plant.state, self._fs_gains):
+                    self._set_armed(False)
+                    self.failsafe["touchdown_disarm_t_s"] = plant.time_s
+                    self._say(f"failsafe: touched down at t={plant.time_s:.3f} s: disarmed")
+                else:
+                    plant.apply_physical(failsafe_inputs(plant.state, self.vehicle_params, self._fs_gains))
+            self.latest_dirty = True                   # the controller's setpoint must be re-applied on return
+            return
+        if self.failsafe_active:
+            self.failsafe_active = False
+            self._say(f"setpoints resumed at t={plant.time_s:.3f} s: leaving failsafe")
+        if self.latest_dirty and self.latest is not None:
+            plant.apply_setpoint(self.latest[3], self.latest[0:3])
+            self.latest_dirty = False

@@ -1,0 +1,90 @@
+"""The plant's log writers: groundtruth.csv, telemetry.tlog, summary.json (formats: docs/protocol.md, Logs).
+
+GroundTruthLog writes sitl_plant.groundtruth.COLUMNS as %.17g (every float64 reloads exactly); TlogWriter writes
+each MAVLink message as an 8-byte big-endian wall-clock microsecond stamp + its raw bytes (MAVProxy/QGC tlog);
+write_json writes a summary dict. No clock decisions and no MAVLink here.
+"""
+from __future__ import annotations
+
+import json
+import math
+import struct
+import time
+from pathlib import Path
+
+from .groundtruth import COLUMNS
+
+
+class GroundTruthLog:
+    """CSV with sitl_plant.groundtruth.COLUMNS; %.17g round-trips every float64 exactly."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._f = open(path, "w", buffering=1 << 20, newline="\n")
+        self._f.write(",".join(COLUMNS) + "\n")
+        self._fmt = ",".join(["%.17g"] * len(COLUMNS)) + "\n"
+        self.rows = 0
+
+    def write(self, row):
+        self._f.write(self._fmt % row)
+        self.rows += 1
+
+    def close(self):
+        if not self._f.closed:
+            self._f.close()
+
+
+class TlogWriter:
+    """MAVLink telemetry log: per message, uint64 big-endian microseconds (wall clock) + the raw bytes."""
+
+    _ts = struct.Struct(">Q").pack
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._f = open(path, "wb", buffering=1 << 20)
+        self.messages = 0
+
+    def write(self, data: bytes, t_us: int):
+        self._f.write(self._ts(t_us) + data)
+        self.messages += 1
+
+    def write_pair(self, first: bytes, second: bytes, t_us: int):
+        """Two messages with one timestamp (a telemetry frame), in one buffered write."""
+        ts = self._ts(t_us)
+        self._f.write(ts + first + ts + second)
+        self.messages += 2
+
+    def close(self):
+        if not self._f.closed:
+            self._f.close()
+
+
+def wall_us() -> int:
+    return time.time_ns() // 1000
+
+
+def write_json(path: Path, data: dict):
+    with open(path, "w") as f:
+        json.dump(data, f, indent=2)
+        f.write("\n")
+
+
+def latency_ms(latencies) -> dict:
+    """count, and median / p99 / max / mean in milliseconds of wall-clock latencies in seconds."""
+    lat = sorted(latencies)
+    out = {"count": len(lat)}
+    if lat:
+        out.update(median=1e3 * percentile(lat, 50.0), p99=1e3 * percentile(lat, 99.0), max=1e3 * lat[-1],
+                   mean=1e3 * sum(lat) / len(lat))
+    return out
+
+
+def percentile(sorted_values, q: float) -> float:
+    """Linear-interpolation percentile (numpy's default) of an already sorted list."""
+    n = len(sorted_values)
+    if n == 1:
+        return sorted_values[0]
+    pos = (n - 1) * q / 100.0
+    lo = int(math.floor(pos))
+    hi = min(lo + 1, n - 1)
+    return sorted_values[lo] + (sorted_values[hi] - sorted_values[lo]) * (pos - lo)

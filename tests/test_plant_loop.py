@@ -1,0 +1,201 @@
+"""The plant process in-process, over MemoryTransport (no subprocess, no UDP): the lockstep loop gives the
+in-process flight's ground truth bit for bit, counts and ignores bad setpoints, gives up with logs flushed; the
+link answers commands and parameter requests; the realtime loop paces, matches latencies and enters failsafe."""
+from __future__ import annotations
+
+import io
+import json
+import math
+import struct
+import threading
+from dataclasses import replace
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl_plant.config import load_plant_config, load_vehicle
+from sitl_plant.groundtruth import COLUMNS, groundtruth_row
+from sitl_plant.plant import PlantSim
+from sitl_plant.process import EXIT_GAVE_UP, EXIT_OK, PlantProcess, RunOptions, start_state
+from sitl_plant.telemetry import fields_from_sensors
+from vehicle_interface.transport import MemoryTransport
+
+VEHICLE = load_vehicle()
+HOVER = VEHICLE.mass_kg * VEHICLE.gravity_m_s2 / VEHICLE.max_thrust_n
+PLANT_ADDR, CTRL_ADDR = ("127.0.0.1", 14560), ("127.0.0.1", 14540)
+
+def _cfg(**clock):
+    cfg = load_plant_config()
+    return replace(cfg, mavlink=replace(cfg.mavlink, gcs_address="none",
+                                        controller_address="%s:%d" % CTRL_ADDR), clock=replace(cfg.clock, **clock))
+
+def f32(x):
+    return struct.unpack("<f", struct.pack("<f", x))[0]
+
+def varying(time_usec):
+    t = time_usec * 1e-6
+    return [0.02 * math.sin(2 * math.pi * t), 0.01 * math.cos(3 * t), 0.005 * math.sin(7 * t),
+            HOVER + 0.01 * math.sin(5 * t), 0.0, 0.0, 0.0, 0.0]
+
+class Controller(threading.Thread):
+    """Answers every ODOMETRY with policy(time_usec, repeat) -> controls, None (no answer) or a list of raw
+    datagrams to send instead; runs until stopped."""
+
+    def __init__(self, transport, policy):
+        super().__init__(daemon=True)
+        self.transport, self.policy = transport, policy
+        self.mav = mavlink.MAVLink(None, srcSystem=2, srcComponent=191)
+        self.parser = mavlink.MAVLink(None, 255, 0)
+        self.seen = {}
+        self.received = []
+        self.stop = threading.Event()
+
+    def pack(self, msg, sysid=None):
+        mav = self.mav if sysid is None else mavlink.MAVLink(None, srcSystem=sysid, srcComponent=191)
+        data = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 0xFF
+        return data
+
+    def setpoint(self, t, controls, sysid=None, group=0, target_system=1):
+        c = list(controls) + [0.0] * (8 - len(controls))
+        return self.pack(mavlink.MAVLink_set_actuator_control_target_message(t, group, target_system, 1, c), sysid)
+
+    def run(self):
+        while not self.stop.is_set():
+            for data, addr in self.transport.recv(0.02):
+                for m in self.parser.parse_buffer(data) or []:
+                    self.received.append(m)
+                    if m.get_type() != "ODOMETRY":
+                        continue
+                    t = m.time_usec
+                    repeat = self.seen.get(t, -1) + 1
+                    self.seen[t] = repeat
+                    answer = self.policy(t, repeat)
+                    if answer is None:
+                        continue
+                    for d in (answer if isinstance(answer[0], bytes) else [self.setpoint(t, answer)]):
+                        self.transport.send(d, addr)
+
+def fly(tmp_path, policy, cfg=None, duration_s=0.2, start=True):
+    plant_t, ctrl_t = MemoryTransport.pair(PLANT_ADDR, CTRL_ADDR)
+    ctrl = Controller(ctrl_t, policy)
+    err = io.StringIO()
+    proc = PlantProcess(cfg or _cfg(), VEHICLE, RunOptions(duration_s=duration_s, log_dir=tmp_path), plant_t,
+                        err=err)
+    if start:
+        ctrl.start()
+    try:
+        code = proc.run()
+    finally:
+        ctrl.stop.set()
+        if start:
+            ctrl.join(5)
+    return code, proc, ctrl, err.getvalue(), json.loads((tmp_path / "summary.json").read_text())
+
+def test_lockstep_over_memory_equals_the_in_process_loop(tmp_path):
+    code, proc, ctrl, err, s = fly(tmp_path, lambda t, r: varying(t), cfg=_cfg().with_wind("light"), duration_s=0.3)
+    assert code == EXIT_OK and s["exit_reason"] == "duration" and s["frames"] == 150, err
+    cfg = _cfg().with_wind("light")
+    plant = PlantSim(cfg, VEHICLE, start_state((0.0, 0.0, -2.0), 0.0), cfg.seed)
+    fmt = ",".join(["%.17g"] * len(COLUMNS)) + "\n"
+    want = [",".join(COLUMNS) + "\n"]
+    for _ in range(150):
+        fields = fields_from_sensors(plant.sensors())
+        c = [f32(x) for x in varying(fields.time_usec)]
+        plant.apply_setpoint(c[3], c[0:3])
+        want.append(fmt % groundtruth_row(plant))
+        plant.step_frame()
+    want.append(fmt % groundtruth_row(plant))
+    assert (tmp_path / "groundtruth.csv").read_text() == "".join(want)
+    assert s["setpoints"]["accepted"] == 150 and s["resends"] == 0
+    assert max(ctrl.seen) == 150 * 2000                            # the final frame at t_N was sent too
+    assert s["run"]["listen_port"] == PLANT_ADDR[1]
+
+def test_bad_setpoints_are_counted_and_the_previous_one_held(tmp_path):
+    ctrl_box = {}
+
+    def policy(t, repeat):
+        c, k = ctrl_box["c"], t // 2000
+        sp = varying(t)
+        if k == 5:
+            return [b"\x00garbage", c.setpoint(t, [0.0, 0.0, 0.0, 0.9], sysid=7), c.setpoint(t, sp)]
+        if k == 6:
+            return [c.setpoint(t, [0.0, 0.0, 0.0, 0.9], group=1), c.setpoint(t, [0.0, 0.0, 0.0, 0.9],
+                                                                            target_system=42), c.setpoint(t, sp)]
+        if k == 7:
+            return [c.setpoint(0, [0.0, 0.0, 0.0, 0.9]), c.setpoint(t, sp)]          # a stale time first
+        if k == 8:
+            return [0.0, math.nan, 0.0, 0.5, 0, 0, 0, 0]
+        return sp
+
+    plant_t, ctrl_t = MemoryTransport.pair(PLANT_ADDR, CTRL_ADDR)
+    ctrl = ctrl_box["c"] = Controller(ctrl_t, policy)
+    proc = PlantProcess(_cfg(), VEHICLE, RunOptions(duration_s=0.1, log_dir=tmp_path), plant_t, err=io.StringIO())
+    ctrl.start()
+    try:
+        assert proc.run() == EXIT_OK
+    finally:
+        ctrl.stop.set()
+        ctrl.join(5)
+    s = json.loads((tmp_path / "summary.json").read_text())
+    ign = s["setpoints"]["ignored_by_reason"]
+    assert s["malformed_datagrams"] == 1 and ign["wrong_system"] == 1 and ign["wrong_group"] == 1
+    assert ign["wrong_target"] == 1 and ign["stale_time"] == 1
+    assert s["setpoints"]["rejected_nonfinite"] == 1 and s["setpoints"]["accepted"] == 50 - 1
+    rows = (tmp_path / "groundtruth.csv").read_text().splitlines()[1:]
+    thrust = [float(r.split(",")[COLUMNS.index("thrust_n")]) for r in rows]
+    assert thrust[8] == thrust[7] != thrust[6] and max(thrust) < 0.5 * VEHICLE.max_thrust_n
+
+def test_resend_then_give_up_with_logs_flushed(tmp_path):
+    cfg = _cfg(resend_after_wall_s=0.02, give_up_after_wall_s=0.3)
+    code, proc, ctrl, err, s = fly(tmp_path, lambda t, r: varying(t) if t < 10 * 2000 else None, cfg=cfg,
+                                   duration_s=None)
+    assert code == EXIT_GAVE_UP and s["exit_reason"] == "gave_up" and s["frames"] == 10
+    assert "giving up: no setpoint from the controller (system 2, frames sent to 127.0.0.1:14540)" in err
+    assert "waiting for controller at t=0.020 s" in err
+    assert s["resends"] >= 5 and ctrl.seen[10 * 2000] >= 5                   # the same frame, again
+    assert len((tmp_path / "groundtruth.csv").read_text().splitlines()) == 1 + 11
+
+def test_link_answers_arm_params_and_mission_to_the_sender(tmp_path):
+    plant_t, ctrl_t = MemoryTransport.pair(PLANT_ADDR, CTRL_ADDR)
+    gcs = MemoryTransport(("127.0.0.1", 14550))
+    gcs._network = plant_t._network
+    plant_t._network[gcs.address] = gcs
+    proc = PlantProcess(_cfg(), VEHICLE, RunOptions(duration_s=0.1, log_dir=tmp_path), plant_t, err=io.StringIO())
+    g = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+
+    def send(msg):
+        data = msg.pack(g)
+        g.seq = (g.seq + 1) & 0xFF
+        assert proc.link.handle_datagram(data, gcs.address) == ()
+
+    def replies():
+        p = mavlink.MAVLink(None, 1, 1)
+        return [m for d, src in gcs.recv(0.0) for m in p.parse_buffer(d)]
+
+    send(mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0))
+    ack, = replies()
+    assert ack.get_type() == "COMMAND_ACK" and ack.result == mavlink.MAV_RESULT_ACCEPTED and not proc.plant.armed
+    send(mavlink.MAVLink_param_request_list_message(1, 1))
+    assert [m.param_id for m in replies()] == ["SIM_FRAME_HZ", "SIM_PHYS_HZ", "SIM_CTRL_SYSID"]
+    send(mavlink.MAVLink_mission_request_list_message(1, 1, 0))
+    (count,) = replies()
+    assert count.get_type() == "MISSION_COUNT" and count.count == 0 and count.target_system == 255
+    send(mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
+    send(mavlink.MAVLink_command_long_message(1, 1, 31000, 0, 0, 0, 0, 0, 0, 0, 0))
+    acks = replies()
+    assert [a.result for a in acks] == [mavlink.MAV_RESULT_ACCEPTED, mavlink.MAV_RESULT_UNSUPPORTED]
+    assert proc.plant.armed and proc.link.commands == {"400": 2, "31000": 1}
+    send(mavlink.MAVLink_command_long_message(9, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0))
+    assert replies() == [] and proc.plant.armed                            # for another vehicle: ignored
+    assert ctrl_t.recv(0.0) == []                                           # replies go to the sender only
+    proc.gt.close()
+    proc.tlog.close()
+
+def test_realtime_over_memory_latencies_then_failsafe(tmp_path):
+    cfg = _cfg(mode="realtime", setpoint_timeout_sim_s=0.05)
+    code, proc, ctrl, err, s = fly(tmp_path, lambda t, r: varying(t) if t < 100 * 2000 else None, cfg=cfg,
+                                   duration_s=0.4)
+    assert code == EXIT_OK and s["exit_reason"] == "duration" and s["frames"] == 200, err
+    assert s["latency_ms"]["count"] >= 90 and s["missed_frames"] >= 90
+    assert s["failsafe"]["entries"] == 1 and 0.24 <= s["failsafe"]["first_entry_t_s"] <= 0.26
+    assert "failsafe at t=" in err and s["failsafe"]["frames"] > 0
