@@ -51,9 +51,9 @@ class PlantClock:
         resend, give_up = self.cfg.resend_after_wall_s, self.cfg.give_up_after_wall_s
         t_sent = last_send = mono()
         next_notice = t_sent + min(1.0, 0.5 * give_up)     # first notice early enough to precede a give-up
-        # First look without waiting: usually the answer is already there (on one CPU the controller ran while
-        # this process was preempted in sendto). Later waits poll first if the transport does (spin_wait_s).
-        batch = link.recv(0.0)
+        # recv looks first without waiting (usually the answer is already there: on one CPU the controller ran
+        # while this process was preempted in sendto), then polls for spin_wait_s if the transport does, then sleeps
+        batch = ()
         while True:
             if batch:
                 t_rx = mono()
