@@ -7,23 +7,10 @@ import math
 from dataclasses import dataclass
 
 from vehicle_interface.frames import euler_from_quaternion, flip_euler, flip_yz
+from vehicle_interface.telemetry import TelemetryFrame
 
 
-@dataclass(frozen=True)
-class Measurement:
-    """One telemetry frame: ODOMETRY (pose, velocity, rates) + HIGHRES_IMU (specific force)."""
-    time_usec: int
-    pos_ned_m: tuple
-    vel_ned_m_s: tuple
-    q_wxyz: tuple
-    omega_frd_rad_s: tuple
-    specific_force_frd_m_s2: tuple
-
-    def is_finite(self) -> bool:
-        groups = (self.pos_ned_m, self.vel_ned_m_s, self.q_wxyz, self.omega_frd_rad_s, self.specific_force_frd_m_s2)
-        if math.isfinite(sum(map(sum, groups))):     # NaN and inf propagate through the sum: the fast path
-            return True
-        return all(math.isfinite(x) for group in groups for x in group)
+Measurement = TelemetryFrame     # what the controller measures is one telemetry frame, as it arrives
 
 
 @dataclass(slots=True)

@@ -10,20 +10,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from vehicle_interface.frames import flip_euler, flip_quaternion, frd_from_flu, ned_from_zup, wrap_pi
+from vehicle_interface.telemetry import TelemetryFrame
 
 from .plant import SensorFrame
 
 
 @dataclass
-class TelemetryFields:
-    """The numbers of one telemetry frame as they go on the wire (float32 there), NED / FRD."""
-    time_usec: int
-    pos_ned_m: tuple
-    vel_ned_m_s: tuple
-    q_wxyz: tuple
-    omega_frd_rad_s: tuple
-    specific_force_frd_m_s2: tuple
-    euler_ned_rad: tuple      # roll, pitch, yaw for ATTITUDE
+class TelemetryFields(TelemetryFrame):
+    """A telemetry frame as the plant sends it (float32 on the wire), plus the Euler angles for ATTITUDE."""
+    euler_ned_rad: tuple      # roll, pitch, yaw
 
 
 def fields_from_sensors(frame: SensorFrame) -> TelemetryFields:
