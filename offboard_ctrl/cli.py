@@ -18,11 +18,12 @@ from pathlib import Path
 
 import yaml
 
+from vehicle_interface.transport import TransportError, UdpTransport
+
 from .config import CONTROLLERS, ConfigError, load_controller_config, load_vehicle_model
 from .controllers import FeedbackLinearizingController, RbfCentres
 from .links import SitlActuatorLink
 from .process import EXIT_USAGE, ControllerProcess, LoopOptions, RunLog
-from vehicle_interface.transport import TransportError, UdpTransport
 from .waypoints import MissionError, load_mission
 
 PROG = "offboard-ctrl"

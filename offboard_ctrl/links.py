@@ -52,12 +52,13 @@ from __future__ import annotations
 
 from typing import Protocol
 
+from vehicle_interface.transport import Transport
+
 from .actuators import normalized_controls
 from .codec import (COMP_ID_AUTOPILOT, COMP_ID_ONBOARD_COMPUTER, MISSION_STATE_ACTIVE, MSG_ID_HIGHRES_IMU,
                     MSG_ID_ODOMETRY, MavlinkCodec)
 from .config import VehicleModel
 from .measurement import Measurement
-from vehicle_interface.transport import Transport
 
 
 class VehicleLink(Protocol):

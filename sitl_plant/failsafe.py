@@ -1,6 +1,6 @@
 """Built-in level-and-descend hold, used by the real-time clock when the controller's setpoints stop. Pure.
 
-What the vehicle does when it loses its offboard controller (realtime clock only; see sitl_plant.process):
+What the vehicle does when it loses its offboard controller (realtime clock only; see sitl_plant.clock):
 it levels itself (PD on roll and pitch to zero), stops turning (damps the yaw rate, keeps the heading it has),
 and descends at `descend_m_s` (P on vertical speed, thrust tilt-compensated), straight down wherever it is
 (no position hold: wind may drift it). On touching the ground (height <= touchdown_height_m) it disarms.

@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-FORBIDDEN = {"offboard_ctrl": {"sitl_plant", "mission"}, "sitl_plant": {"offboard_ctrl", "mission"}}
+FORBIDDEN = {"offboard_ctrl": {"sitl_plant", "mission"}, "sitl_plant": {"offboard_ctrl", "mission"},
+             "vehicle_interface": {"sitl_plant", "offboard_ctrl", "mission"}}   # shared: imports neither side
 
 
 def imported_top_level_names(source: str, depth: int = 0, filename: str = "<module>"):
