@@ -18,13 +18,13 @@ from pathlib import Path
 
 import yaml
 
+from vehicle_interface.transport import TransportError, UdpTransport
+
 from .config import ConfigError, load_controller_config, load_vehicle_model
 from .controllers import FeedbackLinearizingController, RbfCentres
 from .kinds import ControllerKind
 from .links import SitlActuatorLink
 from .process import EXIT_USAGE, ControllerProcess, LoopOptions, RunLog
-from vehicle_interface.transport import TransportError, UdpTransport
-
 from .mission_files import resolve_mission
 from .waypoints import MissionError
 
