@@ -14,7 +14,7 @@ from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.waypoints import load_mission
 from sitl_plant.groundtruth import COLUMNS
 
-HOVER = """name: hover-short
+MISSION_YAML = """name: hover-short
 frame: zup
 start: {position_m: [1.0, -1.0, 2.0], yaw_deg: 45.0}
 waypoints:
@@ -22,13 +22,6 @@ waypoints:
   - {position_m: [1.5, -1.0, 2.0], hold_s: 1.0, yaw_deg: 0.0}
 """
 PNG = b"\x89PNG\r\n\x1a\n"
-
-
-@pytest.fixture(scope="module")
-def mission_file(tmp_path_factory):
-    path = tmp_path_factory.mktemp("mission") / "hover-short.yaml"
-    path.write_text(HOVER)
-    return path
 
 
 @pytest.fixture(scope="module")

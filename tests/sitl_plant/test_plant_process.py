@@ -21,6 +21,8 @@ from sitl_plant.telemetry import TelemetryFields, fields_from_sensors
 from vehicle_interface.actuators import ActuatorSetpoint
 from vehicle_interface.transport import parse_address
 
+pytestmark = pytest.mark.e2e    # every test here talks to a real sitl-plant process
+
 CFG = load_plant_config()
 VEHICLE = load_vehicle()
 FRAME_S = 1.0 / CFG.frame_rate_hz

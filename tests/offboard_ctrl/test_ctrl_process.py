@@ -246,6 +246,7 @@ def session(tmp_path_factory):
         peer.close()
 
 
+@pytest.mark.e2e
 def test_every_frame_answered_with_its_time_group0_finite_near_hover(session):
     assert len(session.answers) == len(session.fed) == 300
     for m, a in zip(session.fed, session.answers):
@@ -341,6 +342,7 @@ def _centres_file(path: Path) -> Path:
     return path
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("kind", ["SF", "SF-iDOBC"])
 def test_other_controllers_match_in_process(tmp_path, kind):
     port = free_udp_port()
@@ -373,6 +375,7 @@ waypoints:
 """
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("fmt", ["yaml", "waypoints"])
 def test_short_mission_completes_and_exits_0(tmp_path, fmt):
     mission = tmp_path / f"m.{fmt}"
@@ -404,6 +407,7 @@ def test_short_mission_completes_and_exits_0(tmp_path, fmt):
     assert s["exit_reason"] == "mission complete" and s["frames_answered"] == 501
 
 
+@pytest.mark.e2e
 def test_vehicle_address_flag_sends_there(tmp_path):
     port = free_udp_port()
     receiver = VehiclePeer(port)                                  # only receives
@@ -426,6 +430,7 @@ def test_vehicle_address_flag_sends_there(tmp_path):
         sender.close()
 
 
+@pytest.mark.e2e
 def test_dead_peer_before_first_frame_exits_3(tmp_path):
     port = free_udp_port()
     t0 = time.monotonic()
@@ -439,6 +444,7 @@ def test_dead_peer_before_first_frame_exits_3(tmp_path):
     assert read_summary(tmp_path / "logs")["exit_code"] == 3
 
 
+@pytest.mark.e2e
 def test_vehicle_going_silent_warns_stale_then_exits_3(tmp_path):
     port = free_udp_port()
     proc = start_controller("--mission", HOVER_MISSION, "--controller", "SF", "--listen-port", port,
@@ -459,6 +465,7 @@ def test_vehicle_going_silent_warns_stale_then_exits_3(tmp_path):
     assert "vehicle silent" in read_summary(tmp_path / "logs")["exit_reason"]
 
 
+@pytest.mark.e2e
 def test_port_in_use_exits_2(tmp_path):
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
@@ -473,6 +480,7 @@ def test_port_in_use_exits_2(tmp_path):
     assert len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("value", ["nan", "-0.001", "1"])
 def test_bad_spin_wait_exits_2(tmp_path, value):
     rc, err = run_cli("--mission", HOVER_MISSION, "--controller", "SF", "--listen-port", free_udp_port(),
@@ -480,12 +488,14 @@ def test_bad_spin_wait_exits_2(tmp_path, value):
     assert rc == 2 and "--spin-wait-wall-s" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.e2e
 def test_sf_idobc_without_centres_exits_2(tmp_path):
     rc, err = run_cli("--mission", HOVER_MISSION, "--controller", "SF-iDOBC", "--listen-port", free_udp_port(),
                       log_dir=tmp_path / "logs")
     assert rc == 2 and "--centres" in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.e2e
 @pytest.mark.parametrize("content", ["frame: sideways\nstart: {}\nwaypoints: []\n", None], ids=["invalid", "missing"])
 def test_bad_mission_file_exits_2_naming_it(tmp_path, content):
     mission = tmp_path / "bad-mission.yaml"
@@ -496,6 +506,7 @@ def test_bad_mission_file_exits_2_naming_it(tmp_path, content):
     assert rc == 2 and str(mission) in err and len(err.strip().splitlines()) == 1
 
 
+@pytest.mark.e2e
 def test_config_error_exits_2_naming_key_and_file(tmp_path):
     cfg = yaml.safe_load((REPO / "offboard_ctrl" / "data" / "controller.yaml").read_text())
     del cfg["guard"]["stale_after_s"]

@@ -23,7 +23,7 @@ from offboard_ctrl.mission_files import resolve_mission
 from offboard_ctrl.waypoints import load_mission
 from sitl_plant.groundtruth import COLUMNS
 
-HOVER = """name: hover-short
+MISSION_YAML = """name: hover-short
 frame: zup
 start: {position_m: [1.0, -1.0, 2.0], yaw_deg: 45.0}
 waypoints:
@@ -33,15 +33,8 @@ WIND = ("gust_u_m_s", "gust_v_m_s", "gust_w_m_s", "wind_force_n_n", "wind_force_
 
 
 @pytest.fixture(scope="module")
-def mission_file(tmp_path_factory):
-    path = tmp_path_factory.mktemp("mission") / "hover-short.yaml"
-    path.write_text(HOVER)
-    return path
-
-
-@pytest.fixture(scope="module")
-def configs():
-    plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = cmp.load_configs()
+def configs(packaged_configs):
+    plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = packaged_configs
     return plant_cfg.with_wind("light"), vehicle, ctrl_cfg, ctrl_vehicle
 
 

@@ -18,6 +18,8 @@ from vehicle_interface.vehicle import packaged_vehicle_path
 from sitl_plant.groundtruth import COLUMNS
 from sitl_plant import wind as dryden
 
+pytestmark = pytest.mark.e2e    # every test here runs the sitl-plant command
+
 
 def run_cli(args, cwd=REPO, timeout=30):
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
@@ -82,7 +84,6 @@ def test_a_poll_longer_than_the_files_resend_names_the_flag_and_the_file(tmp_pat
     assert len(r.stderr.strip().splitlines()) == 1
 
 
-@pytest.mark.e2e
 def test_bad_flags_exit_2(tmp_path):
     for args in (["--controller-address", "nowhere"], ["--start-ned", "1,2"], ["--wind", "hurricane"],
                  ["--controller-address", "none"], ["--spin-wait-wall-s", "-1"], ["--spin-wait-wall-s", "nan"],
