@@ -24,14 +24,15 @@ from mission.inprocess import fly, start_state, train_centres, wire_measurement,
 from mission.metrics import iae_per_axis
 from offboard_ctrl import rbf
 from offboard_ctrl.actuators import normalized_controls
-from offboard_ctrl.config import load_controller_config, load_vehicle_model
+from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.controllers import FeedbackLinearizingController, Reference
 from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.mission_files import resolve_mission
-from sitl_plant.config import load_plant_config, load_vehicle
+from sitl_plant.config import load_plant_config
 from sitl_plant.plant import PlantSim
 from sitl_plant.telemetry import fields_from_sensors
 from vehicle_interface.actuators import ActuatorSetpoint
+from vehicle_interface.vehicle import load_vehicle
 
 LAWS = ("paper", "sigma", "emod", "projection", "deadzone")
 CASES = (("hover", None), ("hover", 300.0), ("square", None))
@@ -39,7 +40,7 @@ CASES = (("hover", None), ("hover", 300.0), ("square", None))
 
 def _configs():
     plant = load_plant_config()
-    return plant, load_vehicle(plant.vehicle), load_controller_config(), load_vehicle_model()
+    return plant, load_vehicle(plant.vehicle), load_controller_config(), load_vehicle()
 
 
 # -- stability ------------------------------------------------------------------------------------------------

@@ -14,13 +14,14 @@ import time
 
 from mission.batch import Member, fly_batch
 from mission.inprocess import fly, start_state, train_centres, wire_measurement
-from offboard_ctrl.config import load_controller_config, load_vehicle_model
+from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.controllers import FeedbackLinearizingController, Reference
 from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.mission_files import resolve_mission
-from sitl_plant.config import load_plant_config, load_vehicle
+from sitl_plant.config import load_plant_config
 from sitl_plant.plant import PlantSim
 from sitl_plant.telemetry import fields_from_sensors
+from vehicle_interface.vehicle import load_vehicle
 
 
 def main():
@@ -32,7 +33,7 @@ def main():
     plant_cfg = load_plant_config().with_wind(args.wind)
     vehicle = load_vehicle(plant_cfg.vehicle)
     ctrl_cfg = load_controller_config()
-    ctrl_vehicle = load_vehicle_model(ctrl_cfg.vehicle)
+    ctrl_vehicle = load_vehicle(ctrl_cfg.vehicle)
     plan = resolve_mission("square")
     centres = train_centres(plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, plan, 1)
 

@@ -21,14 +21,14 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from offboard_ctrl.batch import ControllerBatch, normalized_controls
-from offboard_ctrl.config import ControllerConfig, VehicleModel
+from offboard_ctrl.config import ControllerConfig
 from offboard_ctrl.controllers import CHANNELS, RbfCentres
 from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.waypoints import MissionPlan
 from sitl_plant.batch import PlantBatch, WindBatch, telemetry_fields, unsupported_reason
 from sitl_plant.config import PlantConfig, WindConfig
-from sitl_plant.dynamics import VehicleParams
 from vehicle_interface.actuators import ActuatorSetpoint
+from vehicle_interface.vehicle import VehicleParams
 
 from .inprocess import centres_from_errors as inprocess_centres
 from .inprocess import start_state, training_seed
@@ -62,7 +62,7 @@ def _f32(a: np.ndarray) -> np.ndarray:
     return a.astype(np.float32).astype(np.float64)
 
 
-def fly_batch(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: ControllerConfig, ctrl_vehicle: VehicleModel,
+def fly_batch(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: ControllerConfig, ctrl_vehicle: VehicleParams,
               members, plan: MissionPlan, duration_s: float | None = None, record_errors=False,
               on_progress=None) -> BatchResult:
     """Fly `plan` once per member, all members stepped together. `record_errors`: True (every member) or the
@@ -193,7 +193,7 @@ class BatchTask:
     plant_cfg: PlantConfig
     vehicle: VehicleParams
     ctrl_cfg: ControllerConfig
-    ctrl_vehicle: VehicleModel
+    ctrl_vehicle: VehicleParams
     axes: tuple
     floor_seed: int | None = None
     tag: str = ""

@@ -1,67 +1,10 @@
 """`sitl-mission compare`: a paired Monte-Carlo comparison of controllers on one mission, in-process.
 
-    sitl-mission compare MISSION [--controllers SF,SF-DOBC,SF-iDOBC] [--seeds 1-100] [--baseline NAME]
-                         [--coupling force|matched] [--fidelity paper|...] [--wind light] [--axes x,y,z,psi]
-                         [--jobs N] [--executor process|serial|dask|ray] [--address ADDR] [--chunksize 1]
-                         [--engine auto|batch|scalar] [--json] [--boxplot FILE.png] [--log-dir DIR] [--log-seeds 1,2]
-
-MISSION is a packaged mission name (hover, square) or a mission file (YAML or QGC WPL 110).
-
-Pairing. One job = one seed x all controllers, so every controller of a seed flies in the same worker with
-PlantSim(cfg, vehicle, start, seed): the same Dryden noise stream. SF-iDOBC's k-means centres are trained per
-seed (mission.inprocess.train_centres, on an independent realisation). Caveat, measured and printed: the
-Dryden field is frozen and stepped by the distance flown, ds = max(airspeed, floor) dt, so while every
-vehicle stays below the airspeed floor (1 m/s by default; hover) the wind forces are identical to the last
-bit; above it (the square's 3 m steps reach about 1.3 m/s) they drift apart slightly with the trajectory.
-With fidelity rigid_body the logged force is the whole body drag on the air-relative velocity, so it also
-depends on each vehicle's own motion.
-`wind_mismatch_m_s` reports the largest difference of the logged gust velocity between controllers of a seed
-(zero with the plant's default advection: mean_wind).
-
-Engines. `batch` (what `auto`, the default, picks when it can): mission.batch flies many seeds per numpy
-step, one BatchTask per worker (its seeds: pass 1 = every controller but SF-iDOBC, the k-means training
-flights and the floor; k-means per seed; pass 2 = SF-iDOBC; benchmarks/montecarlo.py measures the speed-up);
-its IAE agrees with the scalar engine's within 1e-6 relative (tests/test_batch.py: last-bit differences of numpy's
-against math's transcendental functions, sometimes amplified by the float32 rounding of the telemetry). A pass
-costs about as much as 10 scalar flights nearly whatever its size, so auto also takes scalar below 8 seeds per
-worker. `scalar`: one run_compare_job per seed (mission.inprocess.fly, the code path the two processes reproduce
-bit for bit). auto falls back to scalar for what the batch does not model (fidelity
-rigid_body, advection air_relative) and for --log-dir (the batch keeps no per-flight logs). Progress of a batch task
-reaches the bar through a multiprocessing queue with the local process pool; with dask or ray it advances when
-a task completes.
-
-Statistics (mission.statistics, shared with repro and report), per controller and axis over seeds: mean, sample standard deviation (ddof = 1) and the 95 %
-confidence interval of the mean, mean +- t(0.975, n - 1) s / sqrt(n) (Student t, scipy.stats.t); n = 1 gives
-no interval (null in JSON, nan in text). Paired reduction of controller c against the baseline b, per seed:
-r = 100 (IAE_b - IAE_c) / IAE_b (positive: c is better), then mean, std and the same t interval over seeds
-(seeds with IAE_b = 0 are left out). Baseline: SF-DOBC when it is among the controllers (the paper's
-benchmark: its Tables 1 and 2 compare SF-iDOBC against SF-DOBC), otherwise the first one listed; --baseline
-overrides. Win share per axis: the fraction of seeds on which a controller has the lowest IAE (exact ties
-split the seed equally, so the shares of an axis sum to 1). The no-wind floor is SF's IAE with turbulence
-none (a step of A metres costs 2A for the (s + 2)^4 loops even without wind).
-
---json prints one object:
-    {"mission": str, "duration_s": float, "seeds": [int], "controllers": [str], "baseline": str,
-     "axes": [str], "config": {"coupling", "fidelity", "wind", "physics_rate_hz", "frame_rate_hz",
-                              "activation", "adaptation"},
-     "iae": {ctrl: {axis: {"mean", "std", "ci95": [lo, hi], "per_seed": [float per seed]}}},
-     "no_wind_floor": {axis: float},
-     "reduction_pct": {ctrl != baseline: {axis: {"mean", "std", "ci95": [lo, hi], "per_seed": [float],
-                                                 "of_means": float}}},
-     "win_share": {ctrl: {axis: float}},
-     "weights": {channel: {"final_mean", "max", "growing_seeds": [int]}},      # SF-iDOBC; {} without it
-     "held_steps": {ctrl: int}, "guarded_steps": {ctrl: int},                # summed over seeds
-     "wind_mismatch_m_s": float, "warnings": [str], "engine": "batch"|"scalar", "wall_time_s": float}
-Non-finite numbers are null.
-
-Executors (mission.executors, shared with repro and report). The default is a local ProcessPoolExecutor over all cores. `make_executor(name, jobs)` returns a
-concurrent.futures.Executor: 'process', 'serial' (in this process: debugging), 'dask' (a
-distributed.Client(address).get_executor(): a LocalCluster without --address) or 'ray' (a thin adapter
-over ray.remote and ObjectRef.future()). `run_jobs(..., executor=)` also accepts any Executor object, which
-it does not shut down. Jobs and results are plain picklable data; with --log-dir the workers write the logs,
-so a remote executor needs a shared filesystem for them. Each job costs seconds (4 flights of the mission),
-far more than dispatching it, so chunksize 1 (the default) balances the load best on one machine; a larger
-chunksize groups seeds per task for executors with a costly round trip.
+One job = one seed x all controllers (the same Dryden noise stream for every controller of a seed, k-means
+centres trained per seed on an independent realisation); the batch or the scalar engine flies them on any
+concurrent.futures executor (mission.executors); mission.statistics reduces them to means, sample stds, 95 %
+intervals, paired reductions against the baseline and win shares. The specification (pairing caveats,
+engines, statistics, the --json shape, executors): docs/compare.md.
 """
 from __future__ import annotations
 
@@ -558,9 +501,6 @@ def _csv_list(text: str):
     return [t.strip() for t in text.split(",") if t.strip()]
 
 
-load_configs = ex.load_configs      # used by mission.report and the tests
-
-
 def add_common_run_options(p, jobs_help="worker processes (default: all cores)"):
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help=jobs_help)
     p.add_argument("--executor", choices=EXECUTORS, default="process",
@@ -633,7 +573,7 @@ def run_comparison(plan, seeds, controllers, plant_cfg, vehicle, ctrl_cfg, ctrl_
 
 def cmd_compare(args) -> int:
     plan = ex.extended(resolve_mission(args.mission), args.duration_s)
-    plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = load_configs(args.plant_config, args.controller_config)
+    plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = ex.load_configs(args.plant_config, args.controller_config)
     try:
         plant_cfg = configure_plant(plant_cfg, args.wind, args.coupling, args.fidelity)
         bar = ProgressBar(len(args.seeds) + 1, "jobs (seeds + no-wind floor)")

@@ -10,11 +10,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from offboard_ctrl.config import ControllerConfig, VehicleModel, load_controller_config, load_vehicle_model
+from offboard_ctrl.config import ControllerConfig, load_controller_config
 from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.waypoints import MissionPlan
-from sitl_plant.config import PlantConfig, load_plant_config, load_vehicle
-from sitl_plant.dynamics import VehicleParams
+from sitl_plant.config import PlantConfig, load_plant_config
+from vehicle_interface.vehicle import VehicleParams, load_vehicle
 
 from .statistics import reduction_pct
 
@@ -58,7 +58,7 @@ def load_configs(plant_config=None, controller_config=None):
     """(plant config, its vehicle, controller config, its vehicle): the packaged defaults for None."""
     plant_cfg = load_plant_config(plant_config)
     ctrl_cfg = load_controller_config(controller_config)
-    return plant_cfg, load_vehicle(plant_cfg.vehicle), ctrl_cfg, load_vehicle_model(ctrl_cfg.vehicle)
+    return plant_cfg, load_vehicle(plant_cfg.vehicle), ctrl_cfg, load_vehicle(ctrl_cfg.vehicle)
 
 
 def extended(plan: MissionPlan, duration_s: float | None) -> MissionPlan:
@@ -82,7 +82,7 @@ class Job:
     plant_cfg: PlantConfig
     vehicle: VehicleParams
     ctrl_cfg: ControllerConfig
-    ctrl_vehicle: VehicleModel
+    ctrl_vehicle: VehicleParams
     controllers: tuple
 
 

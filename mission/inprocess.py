@@ -12,18 +12,19 @@ import struct
 import numpy as np
 
 from offboard_ctrl.actuators import normalized_controls
-from offboard_ctrl.config import ControllerConfig, VehicleModel
+from offboard_ctrl.config import ControllerConfig
 from offboard_ctrl.controllers import CHANNELS, FeedbackLinearizingController, RbfCentres, Reference
 from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.measurement import Measurement
 from offboard_ctrl.rbf import kmeans_centres
 from offboard_ctrl.waypoints import MissionPlan
 from sitl_plant.config import PlantConfig
-from sitl_plant.dynamics import VehicleParams, hover_state
+from sitl_plant.dynamics import hover_state
 from sitl_plant.groundtruth import COLUMNS, groundtruth_row
 from sitl_plant.plant import PlantSim
 from sitl_plant.telemetry import TelemetryFields, fields_from_sensors
 from vehicle_interface.actuators import ActuatorSetpoint
+from vehicle_interface.vehicle import VehicleParams
 
 def f32(values):
     """Round to float32 and back, as packing into a MAVLink float field does."""
@@ -61,7 +62,7 @@ def start_state(plan: MissionPlan):
     return hover_state(plan.start_pos_m, plan.start_yaw_rad)
 
 
-def fly(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: ControllerConfig, ctrl_vehicle: VehicleModel,
+def fly(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: ControllerConfig, ctrl_vehicle: VehicleParams,
         kind: str, plan: MissionPlan, seed: int, centres: RbfCentres | None = None, record_errors: bool = False,
         duration_s: float | None = None, record_lyapunov: bool = False) -> Flight:
     """One flight of `plan` with controller `kind`, plant wind seeded by `seed`."""

@@ -22,11 +22,12 @@ from pathlib import Path
 
 import yaml
 
-from offboard_ctrl.config import load_controller_config, load_vehicle_model
+from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.mission_files import resolve_mission_path
 from offboard_ctrl.waypoints import load_mission
-from sitl_plant.config import load_plant_config, load_vehicle
+from sitl_plant.config import load_plant_config
+from vehicle_interface.vehicle import load_vehicle
 
 from .experiments import weight_growth
 from .inprocess import train_centres, with_turbulence
@@ -219,7 +220,7 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
         if progress:
             progress("training RBF centres (k-means on a nominal-controller flight) ...")
         centres = train_centres(plant_cfg, load_vehicle(plant_cfg.vehicle), ctrl_cfg,
-                                load_vehicle_model(ctrl_cfg.vehicle), plan, seed)
+                                load_vehicle(ctrl_cfg.vehicle), plan, seed)
         centres_path = run / "centres.yaml"
         centres_path.write_text(yaml.safe_dump(centres.to_dict()))
         ctrl_args = ["--centres", str(centres_path)]

@@ -2,7 +2,7 @@
 
 One flight = one directory holding
     groundtruth.csv   header sitl_plant.groundtruth.COLUMNS, one row per frame plus the final state, numbers
-                      as '%.17g' (what sitl_plant.process.GroundTruthLog writes: they reload exactly);
+                      as '%.17g' (what sitl_plant.logs.GroundTruthLog writes: they reload exactly);
     controller.csv    time_s, then what is known per channel: the in-process writer has ||Theta|| of
                       SF-iDOBC only ('<ch>_theta_norm', ch in x, y, z, psi); the controller process
                       (offboard_ctrl.process.RunLog) writes time_s, time_usec, <ch>_d_hat, <ch>_v_nn,

@@ -481,7 +481,7 @@ def cmd_report(args) -> int:
         return 2
     overrides = dict(args.mission)
     plans = {e: resolve_mission(overrides.get(e, e)) for e in args.experiments}
-    plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = cmp.load_configs(args.plant_config, args.controller_config)
+    plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = ex.load_configs(args.plant_config, args.controller_config)
     tseed = args.trajectory_seed if args.trajectory_seed is not None else args.seeds[0]
     if tseed not in args.seeds:
         print(f"sitl-mission report: --trajectory-seed {tseed} is not among the seeds", file=sys.stderr)

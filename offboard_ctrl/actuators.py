@@ -10,11 +10,11 @@ import math
 
 from vehicle_interface.actuators import ActuatorSetpoint
 from vehicle_interface.frames import frd_from_flu
+from vehicle_interface.vehicle import VehicleParams
 
-from .config import VehicleModel
 
 
-def normalized_controls(thrust_n: float, torque_flu_nm, vehicle: VehicleModel):
+def normalized_controls(thrust_n: float, torque_flu_nm, vehicle: VehicleParams):
     """The 8 group-0 controls (ActuatorSetpoint.controls layout); non-finite inputs raise ValueError."""
     lim = vehicle.max_torque_nm
     t = frd_from_flu(torque_flu_nm)

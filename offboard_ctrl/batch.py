@@ -20,9 +20,10 @@ import math
 import numpy as np
 
 from vehicle_interface.frames import frd_from_flu
+from vehicle_interface.vehicle import VehicleParams
 
 from . import rbf
-from .config import ControllerConfig, VehicleModel
+from .config import ControllerConfig
 from .kinds import ControllerKind
 
 
@@ -91,7 +92,7 @@ def _det3(c1, c2, c3):
 class ControllerBatch:
     """FeedbackLinearizingController for B members: `kinds[b]` a ControllerKind (or its name), `centres[b]` an RbfCentres (SF-iDOBC)."""
 
-    def __init__(self, cfg: ControllerConfig, vehicle: VehicleModel, kinds, centres=None,
+    def __init__(self, cfg: ControllerConfig, vehicle: VehicleParams, kinds, centres=None,
                  nominal_rate_hz: float = 500.0, frame_dt_s: float | None = None, track_error=False):
         kinds = [ControllerKind.parse(k) for k in kinds]
         b = len(kinds)
@@ -368,7 +369,7 @@ class ControllerBatch:
         return out
 
 
-def normalized_controls(thrust_n, torque_flu_nm, vehicle: VehicleModel) -> np.ndarray:
+def normalized_controls(thrust_n, torque_flu_nm, vehicle: VehicleParams) -> np.ndarray:
     """actuators.normalized_controls per member: (4, B) = roll, pitch, yaw torque (FRD), thrust, normalised and
     unclipped (the plant clips). A non-finite setpoint raises ValueError naming the members (a NaN must never
     reach the plant)."""

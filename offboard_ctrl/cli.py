@@ -18,9 +18,10 @@ from pathlib import Path
 
 import yaml
 
-from vehicle_interface.transport import TransportError, UdpTransport
+from vehicle_interface.transport import TransportError, UdpTransport, parse_address
+from vehicle_interface.vehicle import load_vehicle
 
-from .config import ConfigError, load_controller_config, load_vehicle_model
+from .config import ConfigError, load_controller_config
 from .controllers import FeedbackLinearizingController, RbfCentres
 from .kinds import ControllerKind
 from .links import SitlActuatorLink
@@ -59,15 +60,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def parse_address(text: str) -> tuple:
-    host, sep, port = text.rpartition(":")
+def vehicle_address(text: str | None) -> tuple | None:
+    """--vehicle-address HOST:PORT (None: learnt from the vehicle's datagrams); UsageError otherwise."""
+    if text is None:
+        return None
     try:
-        port_n = int(port)
-    except ValueError:
-        port_n = -1
-    if not sep or not host or not 0 < port_n < 65536:
+        address = parse_address(text)
+    except ValueError as exc:
+        raise UsageError(f"--vehicle-address must be HOST:PORT: {exc}") from None
+    if address is None:
         raise UsageError(f"--vehicle-address must be HOST:PORT, got {text!r}")
-    return host, port_n
+    return address
 
 
 def load_centres(path: str) -> RbfCentres:
@@ -98,7 +101,7 @@ def default_log_dir() -> Path:
 def setup(args):
     """Everything that can fail because of the user's input, before the loop starts."""
     cfg = load_controller_config(args.config)
-    vehicle = load_vehicle_model(cfg.vehicle)
+    vehicle = load_vehicle(cfg.vehicle)
     kind = ControllerKind.parse(args.controller or cfg.controller)
     centres = load_centres(args.centres) if args.centres else None
     if kind.has_rbf and centres is None:
@@ -109,7 +112,7 @@ def setup(args):
         raise UsageError("--peer-timeout-s and --nominal-rate-hz must be positive")
     if not 0.0 <= args.spin_wait_wall_s <= 0.05:        # also false for NaN
         raise UsageError("--spin-wait-wall-s must be between 0 and 0.05 s")
-    address = parse_address(args.vehicle_address) if args.vehicle_address else None
+    address = vehicle_address(args.vehicle_address)
     try:
         controller = FeedbackLinearizingController(cfg, vehicle, kind, centres, args.nominal_rate_hz)
     except ValueError as exc:

@@ -10,7 +10,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Literal
 
-from vehicle_interface.vehicle import VehicleParams, load_vehicle, packaged_vehicle_path
+from vehicle_interface.vehicle import packaged_vehicle_path
 from vehicle_interface.yamlconfig import ConfigError, build, load_yaml, resolve_named_file
 
 from .kinds import ControllerKind
@@ -108,11 +108,6 @@ def default_path(name: str) -> Path:
     return Path(str(resources.files("offboard_ctrl") / "data" / name))
 
 
-# The controller reads the same vehicle file as the plant, through the same loader.
-VehicleModel = VehicleParams
-load_vehicle_model = load_vehicle
-
-
 def load_controller_config(path: str | Path | None = None) -> ControllerConfig:
     """The controller config of `path` (None: the packaged default), its `vehicle` resolved like the plant's."""
     source = default_path("controller.yaml") if path is None else Path(path)
@@ -122,5 +117,4 @@ def load_controller_config(path: str | Path | None = None) -> ControllerConfig:
     return cfg
 
 
-__all__ = ["ConfigError", "ControllerConfig", "VehicleModel", "load_controller_config",
-           "load_vehicle_model", "default_path"]
+__all__ = ["ConfigError", "ControllerConfig", "load_controller_config", "default_path"]

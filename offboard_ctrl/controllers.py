@@ -24,9 +24,10 @@ from operator import mul, sub
 
 import numpy as np
 from scipy.linalg import expm
+from vehicle_interface.vehicle import VehicleParams
 
 from . import rbf
-from .config import ControllerConfig, VehicleModel
+from .config import ControllerConfig
 from .kinds import ControllerKind
 from .linearization import Airframe, output_derivatives, solve, thrust_axis_terms
 from .measurement import Measurement, to_paper_frame
@@ -100,7 +101,7 @@ class ChannelState:
 class FeedbackLinearizingController:
     """SF, SF-DOBC or SF-iDOBC (`kind`), the paper's gains by default."""
 
-    def __init__(self, cfg: ControllerConfig, vehicle: VehicleModel, kind: str | None = None,
+    def __init__(self, cfg: ControllerConfig, vehicle: VehicleParams, kind: str | None = None,
                  centres: RbfCentres | None = None, nominal_rate_hz: float = 500.0, track_error: bool = False):
         """`track_error` runs the reference model (27) and keeps e = w - w_m for any kind (k-means Step 1)."""
         self.kind = ControllerKind.parse(kind or cfg.controller)

@@ -1,63 +1,21 @@
 """Vehicle links: MAVLink telemetry in -> `Measurement`s, controller setpoints out. Message translation only.
 
-A link sits between a `Transport` (datagrams) and the process loop (measurements and setpoints). It owns a
-`MavlinkCodec`, knows which MAVLink messages carry the measurement and which one carries the setpoint, and
-where the vehicle is. The loop never sees a MAVLink message; a new vehicle type is a new link, not a new
-loop.
-
-The interface (`VehicleLink`):
-    poll(timeout_s) -> list[Measurement]       receive (at most timeout_s of waiting), decode, pair, return
-    on_datagram(data, addr) -> None             feed one datagram (poll calls it; tests may call it directly)
-    send_setpoint(time_usec, thrust_n, torque_flu_nm) -> tuple   thrust N, torques N m about body
-                                                forward-left-up (the controller's frame); returns what went on
-                                                the wire; ValueError (nothing sent) if it is not finite
-    send_status(text, severity) -> None          STATUSTEXT
-    send_mission_current(seq, total, state=ACTIVE) -> None
-    send_heartbeat() -> bool                     the controller's own HEARTBEAT (call at 1 Hz); False if the
-                                                vehicle's address is not known yet (nothing sent)
-    vehicle_address                              where setpoints go (None until known)
-    telemetry_messages                           count of messages from the vehicle (liveness)
-    stats() -> dict                              counters for the summary
-    close()
-
-`SitlActuatorLink` (this project's sitl-plant, lockstep): a frame is HIGHRES_IMU + ODOMETRY with the same
-time_usec from (target_system, any component); the answer is SET_ACTUATOR_CONTROL_TARGET (139) group 0,
-stamped with the frame's time_usec: controls = actuators.normalized_controls (roll, pitch, yaw torque about
-FRD in -1..1, thrust 0..1 of max_thrust_n). The vehicle address is learnt from the source of the datagrams
-that carry its messages (MAVSDK's udp-server behaviour) unless given.
-
-What a real-autopilot link would do (not written; the interface above is the one it implements):
-
-- PX4 v1.14+ / ArduPilot Copter have no thrust/torque input over MAVLink; the lowest is SET_ATTITUDE_TARGET
-  (82) with type_mask 128 (ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE: use body_roll/pitch/yaw_rate, FRD,
-  rad/s, and thrust 0..1). `send_setpoint` would turn (thrust_n, torque_flu_nm) into a rate setpoint by
-  integrating Euler's equation over a short horizon T from the last measured rates, converted to FRD
-  (omega_sp = omega + T J^-1 (tau - omega x J omega)), and thrust_n / max_thrust_n (or the vehicle's
-  hover-thrust calibration) as `thrust`; q = [1, 0, 0, 0] (ignored). Telemetry: the same ODOMETRY +
-  HIGHRES_IMU, requested with MAV_CMD_SET_MESSAGE_INTERVAL (511) at the control rate; frames are not
-  lockstep (answer the newest, never re-send, time_usec is the autopilot's boot clock: the mission time base
-  is the first frame's time).
-- PX4 OFFBOARD: stream setpoints (>= 2 Hz, MAVSDK uses 20 Hz) before switching, then MAV_CMD_DO_SET_MODE
-  (176) with param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED (1), custom main mode 6 (custom_mode = 6 << 16, i.e.
-  param2 = 6), then arm with MAV_CMD_COMPONENT_ARM_DISARM (400); keep streaming: a gap longer than
-  COM_OF_LOSS_T (1 s) triggers the offboard-loss failsafe. The link would stream the last (or the hover)
-  setpoint from its own timer when the controller is stale.
-- ArduPilot Copter: mode GUIDED_NOGPS (custom_mode 20) via MAV_CMD_DO_SET_MODE, parameter GUID_OPTIONS with
-  bit 3 (value 8) set so `thrust` is thrust rather than a climb rate; all three body rates given together
-  (type_mask 128 satisfies this); resend faster than GUID_TIMEOUT (3 s).
-- Both: HEARTBEAT as MAV_TYPE_ONBOARD_CONTROLLER from MAV_COMP_ID_ONBOARD_COMPUTER, target the autopilot's
-  (system, component 1); optionally MAVLink 2 signing (codec.mav.setup_signing).
+A link sits between a `Transport` (datagrams) and the process loop (measurements and setpoints): it owns a
+`MavlinkCodec`, knows which messages carry the measurement and which one carries the setpoint, and where the
+vehicle is; the loop never sees a MAVLink message, so a new vehicle type is a new link, not a new loop.
+`VehicleLink` is the interface; `SitlActuatorLink` speaks to sitl-plant (docs/protocol.md: "Vehicle links",
+with what a PX4 or ArduPilot link does).
 """
 from __future__ import annotations
 
 from typing import Protocol
 
 from vehicle_interface.transport import Transport
+from vehicle_interface.vehicle import VehicleParams
 
 from .actuators import normalized_controls
 from .codec import (COMP_ID_AUTOPILOT, COMP_ID_ONBOARD_COMPUTER, MISSION_STATE_ACTIVE, MSG_ID_HIGHRES_IMU,
                     MSG_ID_ODOMETRY, MavlinkCodec)
-from .config import VehicleModel
 from .measurement import Measurement
 
 
@@ -87,7 +45,7 @@ class SitlActuatorLink:
 
     PENDING_FRAMES = 8          # unmatched half-frames kept (by time_usec)
 
-    def __init__(self, transport: Transport, vehicle: VehicleModel, system_id: int = 2,
+    def __init__(self, transport: Transport, vehicle: VehicleParams, system_id: int = 2,
                  target_system: int = 1, target_component: int = COMP_ID_AUTOPILOT, vehicle_address=None,
                  component_id: int = COMP_ID_ONBOARD_COMPUTER):
         self.transport = transport

@@ -1,19 +1,11 @@
 """The controller process loop: receive, decode, step, encode, send.
 
-`ControllerProcess.run()` answers every telemetry frame the vehicle link produces. Per frame:
-
-    new frame     -> reference from the mission at the frame's time -> controller.step ONCE -> setpoint
-                     -> link.send_setpoint stamped with the frame's time_usec; remembered by time_usec
-    re-sent frame -> the remembered setpoint again (the controller is not stepped: determinism)
-    older frame   -> ignored and counted (out of order)
-
-Safety: a held setpoint (non-finite telemetry, or a control law output that is not finite) is the
-controller's hover setpoint, reported by STATUSTEXT WARNING and on stderr (rate-limited). No new frame for
-guard.stale_after_s of wall time: one warning per stall. No telemetry at all for peer_timeout_s: exit 3.
-A frame at or after the mission's end is answered, "mission complete" is reported, and the loop ends (0).
-SIGINT/SIGTERM (`request_stop`) end it with 0. Logs are buffered and flushed on every exit path.
-
-Everything here is wall-clock bookkeeping around the pure cores; the clock is injectable for tests.
+`ControllerProcess.run()` answers every telemetry frame the link produces: a new frame steps the controller
+once and sends the setpoint stamped with the frame's time_usec; a re-sent frame gets the remembered answer; an
+older frame is counted and ignored. Non-finite telemetry or control output holds the hover setpoint (warned);
+no new frame for guard.stale_after_s warns; no telemetry for peer_timeout_s exits 3; the mission's end or
+SIGINT/SIGTERM exit 0 with the logs flushed. Wall-clock bookkeeping only, the clock injectable for tests;
+the rules are specified in docs/protocol.md.
 """
 from __future__ import annotations
 

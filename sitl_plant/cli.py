@@ -23,7 +23,9 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from .config import ConfigError, WindConfig, load_plant_config, load_vehicle
+from vehicle_interface.vehicle import load_vehicle
+
+from .config import ConfigError, WindConfig, load_plant_config
 
 EXIT_USAGE = 2
 

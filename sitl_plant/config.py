@@ -10,11 +10,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Literal
 
-from vehicle_interface.vehicle import load_vehicle, packaged_vehicle_path
+from vehicle_interface.vehicle import packaged_vehicle_path
 from vehicle_interface.yamlconfig import ConfigError, build, load_yaml, resolve_named_file
 
 __all__ = ["ConfigError", "PlantConfig", "WindConfig", "ImuConfig", "MavlinkConfig", "ClockConfig",
-           "load_plant_config", "load_vehicle", "default_path"]
+           "load_plant_config", "default_path"]
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,7 @@ def f32(x: float) -> float:
 
 def hover_thrust_01(vehicle_path: str = "default") -> float:
     """m g / max_thrust_n of a vehicle file: the normalised hover thrust."""
-    from sitl_plant.config import load_vehicle
+    from vehicle_interface.vehicle import load_vehicle
     v = load_vehicle(vehicle_path)
     return v.mass_kg * v.gravity_m_s2 / v.max_thrust_n
 

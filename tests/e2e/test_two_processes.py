@@ -14,18 +14,19 @@ from mission.inprocess import fly, train_centres
 from mission.launcher import SPIN_WAIT_S, LaunchError, Placement, fly_two_process, placement
 from mission.logs import read_groundtruth
 from mission.metrics import iae_per_axis
-from offboard_ctrl.config import load_controller_config, load_vehicle_model
+from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.mission_files import resolve_mission
 from offboard_ctrl.waypoints import load_mission
-from sitl_plant.config import default_path, load_plant_config, load_vehicle
+from sitl_plant.config import default_path, load_plant_config
+from vehicle_interface.vehicle import load_vehicle
 
 pytestmark = pytest.mark.e2e    # every test here starts the real processes
 
 PLANT = load_plant_config()
 VEH = load_vehicle()
 CTRL = load_controller_config()
-CVEH = load_vehicle_model()
+CVEH = load_vehicle()
 CONTROLLERS = ControllerKind.names()
 
 SHORT_HOVER = """name: short-hover

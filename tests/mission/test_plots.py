@@ -8,6 +8,7 @@ import pytest
 
 from mission import compare as cmp
 from mission import plots
+from mission.experiments import load_configs
 from mission.cli import main
 from mission.logs import LogError, flight_dir, read_controller, read_groundtruth, theta_norms
 from offboard_ctrl.kinds import ControllerKind
@@ -28,7 +29,7 @@ PNG = b"\x89PNG\r\n\x1a\n"
 def compared(mission_file, tmp_path_factory):
     """A 2-seed comparison with every flight logged."""
     root = tmp_path_factory.mktemp("logs")
-    plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = cmp.load_configs()
+    plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = load_configs()
     a = cmp.run_comparison(load_mission(mission_file), [1, 2], tuple(ControllerKind), plant_cfg.with_wind("light"), vehicle,
                            ctrl_cfg, ctrl_vehicle, executor=None, log_dir=root)
     return a, root

@@ -12,16 +12,17 @@ import yaml
 from mission.experiments import extended, weight_growth
 from mission.inprocess import fly, train_centres
 from offboard_ctrl import rbf
-from offboard_ctrl.config import ConfigError, default_path, load_controller_config, load_vehicle_model
+from offboard_ctrl.config import ConfigError, default_path, load_controller_config
 from offboard_ctrl.controllers import CHANNELS, FeedbackLinearizingController, RbfCentres
 from offboard_ctrl.mission_files import resolve_mission
-from sitl_plant.config import load_plant_config, load_vehicle
+from sitl_plant.config import load_plant_config
 from vehicle_interface.actuators import ActuatorSetpoint
+from vehicle_interface.vehicle import load_vehicle
 
 PLANT = load_plant_config()
 VEH = load_vehicle()
 CTRL = load_controller_config()
-CVEH = load_vehicle_model()
+CVEH = load_vehicle()
 H = 0.002
 K_X, Q_X = CTRL.gains.k_xyz, CTRL.rbf.q_diag_xyz
 K_PSI, Q_PSI = CTRL.gains.k_psi, CTRL.rbf.q_diag_psi

@@ -10,16 +10,17 @@ from scipy.linalg import expm
 from mission.inprocess import fly, train_centres
 from mission.metrics import iae_per_axis
 from offboard_ctrl import rbf
-from offboard_ctrl.config import load_controller_config, load_vehicle_model
+from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.controllers import CHANNELS, FeedbackLinearizingController, RbfCentres
 from offboard_ctrl.mission_files import resolve_mission
-from sitl_plant.config import load_plant_config, load_vehicle
+from sitl_plant.config import load_plant_config
 from vehicle_interface.actuators import ActuatorSetpoint
+from vehicle_interface.vehicle import load_vehicle
 
 PLANT = load_plant_config()
 VEH = load_vehicle()
 CTRL = load_controller_config()
-CVEH = load_vehicle_model()
+CVEH = load_vehicle()
 K = np.array(CTRL.gains.k_xyz)
 
 

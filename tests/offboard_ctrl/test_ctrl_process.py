@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 
 from offboard_ctrl.actuators import normalized_controls
 from offboard_ctrl.codec import MavlinkCodec
-from offboard_ctrl.config import load_controller_config, load_vehicle_model
+from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.controllers import FeedbackLinearizingController, RbfCentres, Reference
 from offboard_ctrl.links import SitlActuatorLink
 from offboard_ctrl.process import ControllerProcess, LoopOptions, RunLog
@@ -28,9 +28,10 @@ from vehicle_interface.transport import MemoryTransport
 
 from vehiclepeer import (HOVER_MISSION, REPO, VehiclePeer, f32, frame_datagrams, free_udp_port, pack,
                          hover_measurement, start_controller, stop)
+from vehicle_interface.vehicle import load_vehicle
 
 DT_US = 2000                                     # 500 Hz frames
-VEHICLE = load_vehicle_model()
+VEHICLE = load_vehicle()
 HOVER_THRUST = VEHICLE.mass_kg * VEHICLE.gravity_m_s2 / VEHICLE.max_thrust_n
 PLAN = load_mission(HOVER_MISSION)
 
@@ -525,3 +526,12 @@ def test_codec_checks_but_does_not_unpack_unwanted_messages():
     assert codec.decode(att[:-2] + bytes([att[-2] ^ 1, att[-1]])) == [] and codec.malformed == 1
     (mid, _, _, msg), = MavlinkCodec(2, 191).decode(att)          # wanted=None: everything decoded
     assert mid == mavlink2.MAVLINK_MSG_ID_ATTITUDE and msg.roll == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("text", ["localhost", "host:0", "host:70000", ":14560", "none", "host:abc"])
+def test_bad_vehicle_address_is_a_usage_error(text):
+    """--vehicle-address goes through the one shared address parser; a bad one is a one-line usage error."""
+    from offboard_ctrl.cli import UsageError, vehicle_address
+    with pytest.raises(UsageError, match="--vehicle-address must be HOST:PORT"):
+        vehicle_address(text)
+    assert vehicle_address("127.0.0.1:14560") == ("127.0.0.1", 14560) and vehicle_address(None) is None

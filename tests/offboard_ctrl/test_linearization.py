@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from offboard_ctrl.config import load_vehicle_model
 from offboard_ctrl.linearization import Airframe, decoupling, solve, thrust_axis_terms
+from vehicle_interface.vehicle import load_vehicle
 
-VEH = load_vehicle_model()
+VEH = load_vehicle()
 AIR = Airframe(VEH.mass_kg, VEH.inertia_kg_m2.x, VEH.inertia_kg_m2.y, VEH.inertia_kg_m2.z, VEH.gravity_m_s2)
 
 

@@ -4,12 +4,13 @@ import math
 import numpy as np
 import pytest
 
-from sitl_plant.config import load_plant_config, load_vehicle
+from sitl_plant.config import load_plant_config
 from sitl_plant.dynamics import (body_rates_from_euler_rates, derivative, hover_state, rk4_step,
                                  specific_force_body)
 from sitl_plant.models import matched_input_disturbance
 from sitl_plant.plant import PlantSim
 from vehicle_interface.actuators import ActuatorSetpoint
+from vehicle_interface.vehicle import load_vehicle
 
 VEH = load_vehicle()
 CFG = load_plant_config()

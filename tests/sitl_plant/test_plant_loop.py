@@ -12,13 +12,14 @@ from dataclasses import replace
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from sitl_plant.config import load_plant_config, load_vehicle
+from sitl_plant.config import load_plant_config
 from sitl_plant.groundtruth import COLUMNS, groundtruth_row
 from sitl_plant.plant import PlantSim
 from sitl_plant.process import EXIT_GAVE_UP, EXIT_OK, PlantProcess, RunOptions, start_state
 from sitl_plant.telemetry import fields_from_sensors
 from vehicle_interface.actuators import ActuatorSetpoint
 from vehicle_interface.transport import MemoryTransport
+from vehicle_interface.vehicle import load_vehicle
 
 VEHICLE = load_vehicle()
 HOVER = VEHICLE.mass_kg * VEHICLE.gravity_m_s2 / VEHICLE.max_thrust_n

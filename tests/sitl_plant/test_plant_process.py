@@ -13,13 +13,14 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mavpeer import MavPeer, f32, free_udp_port, start_plant, stop_process
 from sitl_plant import codec as mc
-from sitl_plant.config import load_plant_config, load_vehicle
+from sitl_plant.config import load_plant_config
 from sitl_plant.groundtruth import COLUMNS, groundtruth_row
 from sitl_plant.plant import PlantSim
 from sitl_plant.process import start_state
 from sitl_plant.telemetry import TelemetryFields, fields_from_sensors
 from vehicle_interface.actuators import ActuatorSetpoint
 from vehicle_interface.transport import parse_address
+from vehicle_interface.vehicle import load_vehicle
 
 pytestmark = pytest.mark.e2e    # every test here talks to a real sitl-plant process
 

@@ -8,10 +8,10 @@ import yaml
 
 from mission.inprocess import fly
 from mission.metrics import iae_per_axis
-from offboard_ctrl.config import load_controller_config, load_vehicle_model
+from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.mission_files import resolve_mission
 from offboard_ctrl.waypoints import load_mission
-from sitl_plant.config import ConfigError, default_path, load_plant_config, load_vehicle
+from sitl_plant.config import ConfigError, default_path, load_plant_config
 from sitl_plant.dynamics import body_rates_from_euler_rates, hover_state
 from vehicle_interface.vehicle import InertiaKgM2
 from sitl_plant.groundtruth import COLUMNS, groundtruth_row
@@ -20,12 +20,13 @@ from sitl_plant.rigid_body import RigidBody, rotation_matrix
 from vehicle_interface.frames import euler_from_unit_quaternion as euler_from_quaternion
 from vehicle_interface.frames import quaternion_from_euler
 from vehicle_interface.actuators import ActuatorSetpoint
+from vehicle_interface.vehicle import load_vehicle
 
 VEH = load_vehicle()
 PAPER = load_plant_config()
 RB = replace(PAPER, fidelity="rigid_body")
 CTRL = load_controller_config()
-CVEH = load_vehicle_model()
+CVEH = load_vehicle()
 MG = VEH.mass_kg * VEH.gravity_m_s2
 
 

@@ -3,9 +3,10 @@ import pytest
 import yaml
 
 from offboard_ctrl.config import default_path as ctrl_default
-from offboard_ctrl.config import load_controller_config, load_vehicle_model
-from sitl_plant.config import ConfigError, default_path, load_plant_config, load_vehicle
+from offboard_ctrl.config import load_controller_config
+from sitl_plant.config import ConfigError, default_path, load_plant_config
 from vehicle_interface.vehicle import packaged_vehicle_path
+from vehicle_interface.vehicle import load_vehicle
 
 
 def _write(tmp_path, data, name="plant.yaml"):
@@ -27,7 +28,7 @@ def test_defaults_load_and_carry_the_papers_numbers():
 def test_one_packaged_vehicle_file_read_by_both_sides():
     assert not (default_path("vehicle.yaml")).exists() and not ctrl_default("vehicle.yaml").exists()
     assert load_plant_config().vehicle == load_controller_config().vehicle == "default"
-    assert load_vehicle("default") == load_vehicle_model("default") == load_vehicle(packaged_vehicle_path())
+    assert load_vehicle("default") == load_vehicle("default") == load_vehicle(packaged_vehicle_path())
 
 
 @pytest.mark.parametrize("loader, template", [(load_plant_config, "plant.yaml"),
