@@ -20,7 +20,8 @@ import argparse
 import os
 import time
 
-from mission.compare import load_configs, run_comparison
+from mission.compare import run_comparison
+from mission.experiments import load_configs
 from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.mission_files import resolve_mission
 
