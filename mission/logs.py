@@ -27,6 +27,7 @@ from offboard_ctrl.controllers import CHANNELS
 from offboard_ctrl.mission_files import packaged_mission_path
 from offboard_ctrl.waypoints import MissionPlan, load_mission
 from sitl_plant.groundtruth import COLUMNS
+from vehicle_interface.logformat import row_format
 
 GROUNDTRUTH = "groundtruth.csv"
 CONTROLLER = "controller.csv"
@@ -45,7 +46,7 @@ def flight_dir(root, controller: str, seed: int) -> Path:
 
 def _write_csv(path: Path, names, columns) -> None:
     arr = np.column_stack([np.asarray(c, dtype=float) for c in columns]) if columns else np.empty((0, 0))
-    fmt = ",".join(["%.17g"] * len(names)) + "\n"
+    fmt = row_format("f" * len(names))
     with open(path, "w", buffering=1 << 20, newline="\n") as fh:
         fh.write(",".join(names) + "\n")
         for row in arr:

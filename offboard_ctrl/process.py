@@ -18,6 +18,8 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
+from vehicle_interface.logformat import row_format
+
 from .codec import MISSION_STATE_COMPLETE, SEVERITY_INFO, SEVERITY_WARNING
 from .controllers import CHANNELS, FeedbackLinearizingController, Reference
 from .links import VehicleLink
@@ -55,20 +57,18 @@ class RunLog:
             + ["held", "guarded", "u_roll", "u_pitch", "u_yaw", "u_thrust"]
         self._csv.write(",".join(cols) + "\n")
         self._n_monitor = len(CHANNELS) * len(MONITOR_KEYS)
-        self._nan_monitor = ",".join(["nan"] * self._n_monitor)
-        self._fmt = "%r,%d," + "%r," * self._n_monitor + "%d,%d,%r,%r,%r,%r\n"
+        self._nan_monitor = (math.nan,) * self._n_monitor
+        self._fmt = row_format("fd" + "f" * self._n_monitor + "dd" + "ffff")
 
     def row(self, time_usec: int, monitor, held: bool, guarded: bool, controls) -> None:
         """`monitor`: the controller's log_values() (d_hat, v_nn, theta_norm per channel, MONITOR_KEYS order), or
         its monitor() dict; empty before the first step (logged as nan)."""
         if isinstance(monitor, dict):
             monitor = [monitor[ch][k] for ch in CHANNELS for k in MONITOR_KEYS] if monitor else ()
-        if len(monitor) == self._n_monitor:
-            # one %-format: %r is repr (floats round-trip), %d of a bool is 0 / 1
-            self._csv.write(self._fmt % (time_usec * 1e-6, time_usec, *monitor, held, guarded, *controls[:4]))
-        else:
-            self._csv.write(f"{time_usec * 1e-6!r},{time_usec},{self._nan_monitor},{int(held)},{int(guarded)},"
-                            f"{controls[0]!r},{controls[1]!r},{controls[2]!r},{controls[3]!r}\n")
+        if len(monitor) != self._n_monitor:
+            monitor = self._nan_monitor
+        # one %-format (vehicle_interface.logformat): %.17g round-trips floats and numpy scalars, %d of a bool is 0/1
+        self._csv.write(self._fmt % (time_usec * 1e-6, time_usec, *monitor, held, guarded, *controls[:4]))
 
     def close(self, summary: dict) -> None:
         if not self._csv.closed:

@@ -12,6 +12,8 @@ import struct
 import time
 from pathlib import Path
 
+from vehicle_interface.logformat import row_format
+
 from .groundtruth import COLUMNS
 
 
@@ -22,7 +24,7 @@ class GroundTruthLog:
         self.path = path
         self._f = open(path, "w", buffering=1 << 20, newline="\n")
         self._f.write(",".join(COLUMNS) + "\n")
-        self._fmt = ",".join(["%.17g"] * len(COLUMNS)) + "\n"
+        self._fmt = row_format("f" * len(COLUMNS))
         self.rows = 0
 
     def write(self, row):
