@@ -8,6 +8,8 @@ port (so no frame is lost to start-up).
 """
 from __future__ import annotations
 
+import dataclasses
+import importlib.metadata
 import json
 import math
 import os
@@ -206,7 +208,7 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
     """Fly `mission` with the two processes; returns {'experiment', 'controller', 'iae', 'logs', 'wall_time_s',
     'placement'}. `lockstep_wait`: see placement()."""
     where = placement(clock, lockstep_wait)
-    t0 = time.monotonic()
+    t0 = time.monotonic() - process_age_s()            # the command's wall time includes its own start-up
     mission_path = resolve_mission_path(mission)
     plan = load_mission(mission_path)
     plant_cfg = with_turbulence(load_plant_config(plant_config), wind, coupling)
@@ -272,6 +274,14 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
     if clog is not None:
         weights = {ch: weight_growth(clog[f"{ch}_theta_norm"]) for ch in ("x", "y", "z", "psi")
                    if f"{ch}_theta_norm" in clog}
+    wall_s = time.monotonic() - t0
+    plant_summary, ctrl_summary = _read_json(run / "plant" / "summary.json"), _read_json(run / "controller" / "summary.json")
+    flight_s = plant_summary.get("wall_time_s")
+    startup_s = wall_s - flight_s if isinstance(flight_s, (int, float)) else None
+    write_results(run / RESULTS, iae, log, plant_summary, ctrl_summary,
+                  {"plant": dataclasses.replace(plant_cfg, seed=seed, clock=dataclasses.replace(plant_cfg.clock, mode=clock)),
+                   "controller": ctrl_cfg, "vehicle": load_vehicle(plant_cfg.vehicle)},
+                  {"wall_time_s": wall_s, "startup_s": startup_s, "flight_wall_s": flight_s})
     return {"experiment": plan.name, "controller": controller, "iae": iae, "weights": weights,
             "wind": plant_cfg.wind.turbulence,
             "coupling": plant_cfg.coupling,
@@ -280,7 +290,81 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
                      "plant_output": str(run / "plant.out"), "controller_output": str(run / "controller.out")},
             "placement": {"wait": where.wait, "controller_cpu": where.controller_cpu, "plant_cpu": where.plant_cpu,
                           "spin_wait_s": where.spin_wait_s},
-            "wall_time_s": time.monotonic() - t0}
+            "wall_time_s": wall_s, "startup_s": startup_s, "flight_wall_s": flight_s,
+            "plant_summary": plant_summary}
+
+
+RESULTS = "results.json"
+
+
+def process_age_s() -> float:
+    """Seconds since this process started (Linux /proc; 0.0 where that cannot be read)."""
+    try:
+        start_ticks = float(Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()[19])
+        uptime_s = float(Path("/proc/uptime").read_text().split()[0])
+        return max(uptime_s - start_ticks / os.sysconf("SC_CLK_TCK"), 0.0)
+    except (OSError, ValueError, IndexError):
+        return 0.0
+
+
+def _read_json(path: Path) -> dict:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return {}
+    return data if isinstance(data, dict) else {}
+
+
+def _jsonable(obj):
+    """Dataclasses (frozen configs) as dicts, tuples as lists, paths and enums as strings."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: _jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if obj is None or isinstance(obj, (bool, int, float, str)):
+        return obj
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    return str(obj)
+
+
+def package_version() -> str | None:
+    try:
+        return importlib.metadata.version("sfidobc-sitl")
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def git_commit() -> str | None:
+    """HEAD of the checkout the running code lives in, or None (an installed package, no git)."""
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).resolve().parent,
+                             capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else None
+
+
+def write_results(path: Path, iae: dict, groundtruth: dict, plant_summary: dict, ctrl_summary: dict,
+                  configs: dict, times: dict) -> dict:
+    """results.json of a run folder (format: docs/protocol.md, Logs); returns what it wrote."""
+    last = {k: float(v[-1]) for k, v in groundtruth.items() if len(v)}
+    completed = plant_summary.get("exit_reason") == "duration" and ctrl_summary.get("exit_reason") == "mission complete"
+    data = {"iae": iae,
+            "end_state": {"time_s": last.get("time_s"),
+                          "pos_ned_m": [last.get(k) for k in ("pos_n_m", "pos_e_m", "pos_d_m")],
+                          "euler_frd_rad": [last.get(k) for k in ("roll_rad", "pitch_rad", "yaw_rad")],
+                          "completed": completed, "plant_exit_reason": plant_summary.get("exit_reason"),
+                          "controller_exit_reason": ctrl_summary.get("exit_reason"),
+                          "held_steps": ctrl_summary.get("held_steps"),
+                          "guarded_steps": ctrl_summary.get("guarded_steps")},
+            "configs": _jsonable(configs),
+            "package_version": package_version(), "git_commit": git_commit(),
+            "command_line": list(sys.argv), **times}
+    path.write_text(json.dumps(data, indent=2, sort_keys=True, allow_nan=True) + "\n")
+    return data
 
 
 def _raise_interrupt(signum, frame):
@@ -317,7 +401,10 @@ def cmd_fly(args) -> int:
                   file=sys.stderr)
     for name, path in res["logs"].items():
         print(f"  {name}: {path}", file=out)
-    print(f"wall time {res['wall_time_s']:.1f} s", file=out)
+    print(f"  results: {Path(res['logs']['run']) / RESULTS}", file=out)
+    startup = res["startup_s"]
+    split = f" (start-up {startup:.1f} s, flight {res['flight_wall_s']:.1f} s)" if startup is not None else ""
+    print(f"wall time {res['wall_time_s']:.1f} s{split}", file=out)
     return 0
 
 

@@ -58,3 +58,29 @@ def test_every_law_and_activation_flies_and_its_logs_read(adaptation, activation
     norms = theta_norms(clog)
     assert set(norms) == {"x", "y", "z", "psi"}
     assert all(np.isfinite(v[1][1:]).all() for v in norms.values())
+
+
+def test_results_json_holds_scores_end_state_configs_and_provenance(mission_file, tmp_path):
+    run = tmp_path / "run"
+    out = fly_cli([str(mission_file), "--controller", "SF-DOBC", "--log-dir", str(run), "--seed", "4"], tmp_path)
+    assert out.returncode == 0, out.stderr
+    res = json.loads((run / "results.json").read_text())
+    gt = read_groundtruth(run)
+    assert res["iae"].keys() == {"x", "y", "z", "psi"}
+    for axis, value in res["iae"].items():
+        assert f"{axis} {value:.4f}" in out.stdout
+    end = res["end_state"]
+    assert end["pos_ned_m"] == [gt[k][-1] for k in ("pos_n_m", "pos_e_m", "pos_d_m")]
+    assert end["euler_frd_rad"] == [gt[k][-1] for k in ("roll_rad", "pitch_rad", "yaw_rad")]
+    assert end["time_s"] == 1.0 and end["completed"] is True
+    assert end["held_steps"] == 0 and end["guarded_steps"] == 0
+    assert res["configs"]["plant"]["seed"] == 4 and res["configs"]["plant"]["wind"]["turbulence"] == "light"
+    assert res["configs"]["controller"]["gains"]["k_xyz"] == [16.0, 32.0, 24.0, 8.0]
+    assert res["configs"]["vehicle"]["mass_kg"] > 0
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=Path(__file__).parent, capture_output=True, text=True)
+    assert res["git_commit"] == (head.stdout.strip() if head.returncode == 0 else None)
+    assert res["package_version"]
+    assert res["command_line"][1:3] == ["fly", str(mission_file)]
+    assert 0 < res["startup_s"] < res["wall_time_s"] and 0 < res["flight_wall_s"] < res["wall_time_s"]
+    assert res["startup_s"] + res["flight_wall_s"] == pytest.approx(res["wall_time_s"])
+    assert f"wall time {res['wall_time_s']:.1f} s (start-up {res['startup_s']:.1f} s, flight" in out.stdout
