@@ -367,6 +367,24 @@ def write_results(path: Path, iae: dict, groundtruth: dict, plant_summary: dict,
     return data
 
 
+LATENCY_P99_TARGET_MS = 1.0      # README, Performance: telemetry-to-setpoint p99 <= 1 ms in realtime
+
+
+def realtime_warnings(plant_summary: dict) -> list[str]:
+    """What a realtime flight's plant summary.json says went wrong: missed frames, p99 latency over target."""
+    if plant_summary.get("clock") != "realtime":
+        return []
+    out = []
+    missed, frames = plant_summary.get("missed_frames") or 0, plant_summary.get("frames") or 0
+    if missed:
+        out.append(f"realtime flight missed {missed} of {frames} frames (setpoint not back before the next frame)")
+    p99 = (plant_summary.get("latency_ms") or {}).get("p99")
+    if isinstance(p99, (int, float)) and p99 > LATENCY_P99_TARGET_MS:
+        out.append(f"realtime latency p99 {p99:.2f} ms exceeds the {LATENCY_P99_TARGET_MS:g} ms target "
+                   f"(a busy machine: try lockstep)")
+    return out
+
+
 def _raise_interrupt(signum, frame):
     raise KeyboardInterrupt
 
@@ -399,6 +417,8 @@ def cmd_fly(args) -> int:
             print(f"WARNING: SF-iDOBC weights of channel {ch} still growing at the end of the flight "
                   f"(||Theta|| {w['final']:.3g}, max {w['max']:.3g}): the adaptation law is not converging",
                   file=sys.stderr)
+    for line in realtime_warnings(res["plant_summary"]):
+        print(f"WARNING: {line}", file=sys.stderr)
     for name, path in res["logs"].items():
         print(f"  {name}: {path}", file=out)
     print(f"  results: {Path(res['logs']['run']) / RESULTS}", file=out)

@@ -91,6 +91,9 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller-address", metavar="HOST:PORT", help="where telemetry frames go")
     p.add_argument("--gcs-address", metavar="HOST:PORT|none", help="where the GCS streams go ('none': nowhere)")
     p.add_argument("--log-dir", metavar="DIR", help="log folder (default ./runs/plant-<UTC timestamp>)")
+    p.add_argument("--tlog-wall-clock", action="store_true",
+                   help="stamp telemetry.tlog in wall-clock time (default: start time + simulated time, so log "
+                        "tools show the flight's simulated duration)")
     p.add_argument("--give-up-after-wall-s", type=_positive, metavar="S",
                    help="lockstep: exit 3 after S wall seconds without the controller's answer")
     p.add_argument("--spin-wait-wall-s", type=_finite, metavar="S",
@@ -210,7 +213,7 @@ def run_main(argv) -> int:
     try:
         opts = RunOptions(duration_s=args.duration_s, start_ned_m=args.start_ned, start_yaw_deg=args.start_yaw_deg,
                           log_dir=Path(args.log_dir) if args.log_dir else default_log_dir(),
-                          config_path=args.config)
+                          config_path=args.config, tlog_wall_clock=args.tlog_wall_clock)
         try:
             proc = PlantProcess(cfg, vehicle, opts, transport)
         except (TransportError, OSError) as exc:

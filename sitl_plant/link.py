@@ -16,7 +16,7 @@ from vehicle_interface.transport import Transport, parse_address
 
 from . import codec as mc
 from .config import PlantConfig
-from .logs import TlogWriter, wall_us
+from .logs import TlogWriter
 
 
 class PlantLink:
@@ -48,7 +48,7 @@ class PlantLink:
         if events is None:
             self.malformed += 1
             return ()
-        t_us = wall_us()
+        t_us = self.tlog.now_us()
         out = ()
         for ev in events:
             self.tlog.write(ev.raw, t_us)
@@ -135,7 +135,7 @@ class PlantLink:
         with `fields`, the stream messages due at its time appended to it: one syscall and one wake-up of the
         controller per frame. The GCS gets the same stream messages, also in one datagram. A re-send (no
         `fields`) repeats the frame only."""
-        t_us = wall_us()
+        t_us = self.tlog.now_us()
         data = frame[0] + frame[1]
         streams = self._due_streams(fields) if fields is not None and fields.time_usec >= self._next_stream_us \
             else ()
@@ -157,11 +157,11 @@ class PlantLink:
         data = self.codec.heartbeat(self.vehicle.armed)
         for addr in self.stream_dests:
             self.transport.send(data, addr)
-        self.tlog.write(data, wall_us())
+        self.tlog.write(data, self.tlog.now_us())
 
     def reply(self, data: bytes, addr):
         self.transport.send(data, addr)
-        self.tlog.write(data, wall_us())
+        self.tlog.write(data, self.tlog.now_us())
 
     def _stream_table(self):
         """[period_us, next_due_us, encoder(fields) -> bytes]; rate 0 disables a stream."""

@@ -1,7 +1,7 @@
 """The plant's log writers: groundtruth.csv, telemetry.tlog, summary.json (formats: docs/protocol.md, Logs).
 
 GroundTruthLog writes sitl_plant.groundtruth.COLUMNS as %.17g (every float64 reloads exactly); TlogWriter writes
-each MAVLink message as an 8-byte big-endian wall-clock microsecond stamp + its raw bytes (MAVProxy/QGC tlog);
+each MAVLink message as an 8-byte big-endian microsecond stamp (simulated time by default) + its raw bytes (MAVProxy/QGC tlog);
 write_json writes a summary dict. No clock decisions and no MAVLink here.
 """
 from __future__ import annotations
@@ -37,12 +37,14 @@ class GroundTruthLog:
 
 
 class TlogWriter:
-    """MAVLink telemetry log: per message, uint64 big-endian microseconds (wall clock) + the raw bytes."""
+    """MAVLink telemetry log: per message, uint64 big-endian microseconds + the raw bytes. `now_us()` gives the
+    stamp (wall_us, or sim_stamp_us: the plant process's default)."""
 
     _ts = struct.Struct(">Q").pack
 
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, now_us=None):
         self.path = path
+        self.now_us = now_us if now_us is not None else wall_us
         self._f = open(path, "wb", buffering=1 << 20)
         self.messages = 0
 
@@ -63,6 +65,11 @@ class TlogWriter:
 
 def wall_us() -> int:
     return time.time_ns() // 1000
+
+
+def sim_stamp_us(plant, epoch_us: int):
+    """A tlog clock in simulated time: epoch_us (the wall clock at start) + the plant's simulated time_us."""
+    return lambda: epoch_us + plant.time_us
 
 
 def write_json(path: Path, data: dict):

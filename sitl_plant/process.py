@@ -28,7 +28,7 @@ from .config import PlantConfig
 from .dynamics import VehicleParams, hover_state
 from .groundtruth import groundtruth_row
 from .link import PlantLink
-from .logs import GroundTruthLog, TlogWriter, latency_ms, write_json
+from .logs import GroundTruthLog, TlogWriter, latency_ms, sim_stamp_us, wall_us, write_json
 from .plant import PlantSim
 from .telemetry import fields_from_sensors
 
@@ -43,6 +43,7 @@ class RunOptions:
     start_yaw_deg: float = 0.0
     log_dir: Path = Path("runs/plant")
     config_path: str | None = None           # for the summary only
+    tlog_wall_clock: bool = False            # False: tlog stamps = wall time at start + simulated time
 
 
 def lockstep_spin_wait_s(clock) -> float:
@@ -73,7 +74,8 @@ class PlantProcess:
         self.log_dir = Path(opts.log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
         self.gt = GroundTruthLog(self.log_dir / "groundtruth.csv")
-        self.tlog = TlogWriter(self.log_dir / "telemetry.tlog")
+        self.tlog = TlogWriter(self.log_dir / "telemetry.tlog",
+                               wall_us if opts.tlog_wall_clock else sim_stamp_us(self.plant, wall_us()))
         self.summary_path = self.log_dir / "summary.json"
         self.link = PlantLink(cfg, transport, self.codec, self.tlog, self)
         self.clock = PlantClock(cfg.clock, self.link, self.plant, vehicle, self.frame_us, self._say,

@@ -84,3 +84,9 @@ def test_results_json_holds_scores_end_state_configs_and_provenance(mission_file
     assert 0 < res["startup_s"] < res["wall_time_s"] and 0 < res["flight_wall_s"] < res["wall_time_s"]
     assert res["startup_s"] + res["flight_wall_s"] == pytest.approx(res["wall_time_s"])
     assert f"wall time {res['wall_time_s']:.1f} s (start-up {res['startup_s']:.1f} s, flight" in out.stdout
+    from pymavlink import mavutil           # the tlog is stamped in simulated time: tools see a 1 s flight
+    mlog = mavutil.mavlink_connection(str(run / "plant" / "telemetry.tlog"))
+    stamps = []
+    while (msg := mlog.recv_match()) is not None:
+        stamps.append(msg._timestamp)
+    assert stamps == sorted(stamps) and max(stamps) - min(stamps) == pytest.approx(1.0, abs=0.003)

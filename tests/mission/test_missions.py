@@ -120,3 +120,12 @@ def test_offboard_ctrl_takes_a_packaged_mission_name(tmp_path):
         assert proc.plan == resolve_mission("hover")
     finally:
         proc.link.close()
+
+
+def test_realtime_warnings_name_missed_frames_and_latency_over_target():
+    from mission.launcher import realtime_warnings
+    bad = {"clock": "realtime", "frames": 15500, "missed_frames": 1995, "latency_ms": {"p99": 4.3}}
+    lines = realtime_warnings(bad)
+    assert len(lines) == 2 and "missed 1995 of 15500" in lines[0] and "p99 4.30 ms exceeds the 1 ms" in lines[1]
+    assert realtime_warnings({**bad, "missed_frames": 0, "latency_ms": {"p99": 0.7}}) == []
+    assert realtime_warnings({**bad, "clock": "lockstep"}) == []
