@@ -1,5 +1,6 @@
 """`sitl-mission`: repro (the paper's experiments in-process), fly (two processes over MAVLink), compare
-(paired Monte-Carlo comparison), plot (figures from flight logs) and report (docs/results.md)."""
+(paired Monte-Carlo comparison), plot (figures from flight logs), report (docs/results.md) and train-centres
+(the k-means training flight of SF-iDOBC, which `offboard-ctrl` runs when it is given no centres)."""
 from __future__ import annotations
 
 import argparse
@@ -11,6 +12,7 @@ import time
 from offboard_ctrl.config import ConfigError as CtrlConfigError
 from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.mission_files import resolve_mission
+from offboard_ctrl.selection import add_rbf_arguments, check_controller, controller_arg
 from offboard_ctrl.waypoints import MissionError
 from sitl_plant.config import ConfigError as PlantConfigError
 
@@ -19,28 +21,39 @@ from . import launcher
 from .inprocess import with_turbulence
 
 
-def run_repro(plans: dict, seeds, plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, jobs: int = 1, progress=None) -> dict:
-    """{experiment: mission.compare.analyze(...)}: every controller on every seed of each experiment, scalar engine
-    (the code path the two processes reproduce bit for bit), the no-wind floor on seed 0; all jobs in one pool."""
+def run_repro(plans: dict, seeds, plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, jobs: int = 1, progress=None,
+              extra_controllers=()) -> dict:
+    """{experiment: mission.compare.analyze(...)}: every controller (the paper's three, then `extra_controllers`,
+    e.g. package.module:Class) on every seed of each experiment, scalar engine (the code path the two processes
+    reproduce bit for bit), the no-wind floor on seed 0; all jobs in one pool."""
     from . import compare as cmp
+    controllers = tuple(ControllerKind) + tuple(c for c in extra_controllers if c not in ControllerKind.names())
     all_jobs = []
     for exp, plan in plans.items():
-        all_jobs += cmp.build_jobs(plan, seeds, tuple(ControllerKind), plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle,
+        all_jobs += cmp.build_jobs(plan, seeds, controllers, plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle,
                                    ex.axes_of(exp), tag=exp, floor_seed=0)
     results = cmp.run_jobs(all_jobs, "process" if jobs > 1 else None, jobs, progress)
-    return {exp: cmp.analyze([r for r in results if r["tag"] == exp], tuple(ControllerKind), None, ex.axes_of(exp),
+    return {exp: cmp.analyze([r for r in results if r["tag"] == exp], controllers, None, ex.axes_of(exp),
                              cmp.config_meta(plan, plant_cfg, ctrl_cfg)) for exp, plan in plans.items()}
 
 
 def cmd_repro(args) -> int:
     from .compare import ProgressBar, json_safe
-    plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = ex.load_configs(args.plant_config, args.controller_config)
+    plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = ex.load_configs(args.plant_config, args.controller_config,
+                                                                  args.adaptation, args.activation)
     plant_cfg = with_turbulence(plant_cfg, args.wind, args.coupling)
     exps = ex.EXPERIMENTS if args.experiment == "all" else (args.experiment,)
     plans = {e: ex.extended(resolve_mission(e), args.duration_s) for e in exps}
+    try:
+        for c in args.controller:
+            check_controller(c)
+    except ValueError as exc:
+        print(f"sitl-mission repro: {exc}", file=sys.stderr)
+        return 2
     t0 = time.monotonic()
     analyses = run_repro(plans, args.seeds, plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, args.jobs,
-                         ProgressBar(0, "flight sets done (seed x controllers, and the no-wind floors)"))
+                         ProgressBar(0, "flight sets done (seed x controllers, and the no-wind floors)"),
+                         args.controller)
     if args.json:
         print(json.dumps(json_safe(ex.paper_summary(analyses))))
     else:
@@ -53,8 +66,25 @@ def cmd_repro(args) -> int:
         for ch, w in a["weights"].items():
             if w["growing_seeds"] and args.json:
                 print(f"WARNING: {exp}: SF-iDOBC weights of channel {ch} still growing (||Theta|| max "
-                      f"{w['max']:.3g}) on seeds {w['growing_seeds']}", file=sys.stderr)
+                      f"{w['max']:.3g}) on seeds {w['growing_seeds']}; {ex.growth_remedy(ctrl_cfg.rbf.adaptation)}",
+                      file=sys.stderr)
     print(f"wall time {time.monotonic() - t0:.1f} s", file=sys.stderr)
+    return 0
+
+
+def cmd_train_centres(args) -> int:
+    import yaml
+    from .inprocess import train_centres
+    plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = ex.load_configs(args.plant_config, args.controller_config)
+    plant_cfg = with_turbulence(plant_cfg, args.wind, args.coupling)
+    centres = train_centres(plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, resolve_mission(args.mission), args.seed)
+    try:
+        with open(args.out, "w") as fh:
+            yaml.safe_dump(centres.to_dict(), fh)
+    except OSError as exc:
+        print(f"sitl-mission train-centres: cannot write {args.out}: {exc.strerror}", file=sys.stderr)
+        return 2
+    print(f"centres: {os.path.abspath(args.out)}", file=sys.stderr)
     return 0
 
 
@@ -72,7 +102,21 @@ def build_parser():
     r.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     r.add_argument("--plant-config", default=None, help="plant YAML (default: the packaged one)")
     r.add_argument("--controller-config", default=None, help="controller YAML (default: the packaged one)")
+    add_rbf_arguments(r, "the controller config's (packaged: paper, Eq. 36 as printed)")
+    r.add_argument("--controller", type=controller_arg, action="append", default=[], metavar="package.module:Class",
+                   help="also fly this controller (your own, docs/controllers.md) beside the paper's three; "
+                        "repeatable")
     r.set_defaults(func=cmd_repro)
+    t = sub.add_parser("train-centres", help="SF-iDOBC's k-means training flight (what fly runs first): an SF "
+                                             "flight on an independent wind, k-means on its errors; writes YAML")
+    t.add_argument("mission", help="a mission file or a packaged mission: hover, square")
+    t.add_argument("--seed", type=int, default=1, help="the flight's seed (the training wind is derived from it)")
+    t.add_argument("--wind", choices=("none", "light", "moderate", "severe"), default="light")
+    t.add_argument("--coupling", choices=("force", "matched"), default=None, help="default: the plant config's")
+    t.add_argument("--plant-config", default=None, help="plant YAML (default: the packaged one)")
+    t.add_argument("--controller-config", default=None, help="controller YAML (default: the packaged one)")
+    t.add_argument("--out", required=True, help="centres YAML to write (relative to the current folder)")
+    t.set_defaults(func=cmd_train_centres)
     launcher.register(sub)
     from . import compare, plots, report    # compare, plot, report: their options live in those modules
     compare.add_parser(sub)

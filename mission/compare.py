@@ -24,6 +24,7 @@ import numpy as np
 from offboard_ctrl.config import ControllerConfig
 from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.mission_files import resolve_mission
+from offboard_ctrl.selection import add_rbf_arguments, check_controller, is_builtin
 from offboard_ctrl.waypoints import MissionPlan
 from sitl_plant.config import PlantConfig
 from sitl_plant.plant import PlantSim
@@ -395,6 +396,8 @@ def analyze(results, controllers=None, baseline: str | None = None, axes=None, m
             warnings.append(f"SF-iDOBC weights of channel {ch} still growing at the end of the flight (||Theta|| "
                             f"max {w['max']:.3g}; the adaptation law is not converging) on "
                             f"{len(w['growing_seeds'])} of {len(seeds_r)} seeds: {_seed_list(w['growing_seeds'])}")
+    if any(w["growing_seeds"] for w in weights.values()):
+        warnings.append("remedy: " + ex.growth_remedy((meta or {}).get("config", {}).get("adaptation", "paper")))
     for c in controllers:
         if held[c] or guarded[c]:
             warnings.append(f"{c}: {held[c]} held (safe hover) and {guarded[c]} singularity-guarded control steps "
@@ -520,7 +523,8 @@ def add_parser(sub):
                        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("mission", help="packaged mission name (hover, square) or a mission file")
     p.add_argument("--controllers", type=_csv_list, default=list(ControllerKind),
-                   help="comma-separated, e.g. SF,SF-DOBC,SF-iDOBC (default)")
+                   help="comma-separated, e.g. SF,SF-DOBC,SF-iDOBC (default); package.module:Class is your own "
+                        "(docs/controllers.md)")
     p.add_argument("--seeds", type=ex.seeds_arg, default=list(range(1, 11)), help="e.g. 1-100 or 1,4,9 (default 1-10)")
     p.add_argument("--baseline", default=None, help="reductions are against this controller "
                                                     "(default: SF-DOBC if listed, else the first one)")
@@ -536,6 +540,7 @@ def add_parser(sub):
     p.add_argument("--log-dir", default=None, help="write <dir>/<controller>/seed-<n>/groundtruth.csv etc.")
     p.add_argument("--log-seeds", type=ex.seeds_arg, default=None, help="with --log-dir: only these seeds (default all)")
     add_common_run_options(p)
+    add_rbf_arguments(p)
     p.set_defaults(func=cmd_compare)
     return p
 
@@ -545,7 +550,7 @@ def run_comparison(plan, seeds, controllers, plant_cfg, vehicle, ctrl_cfg, ctrl_
                    progress=None, engine: str = "auto") -> dict:
     """Build, run and analyse one comparison; returns the JSON-shaped dict (with 'engine': batch | scalar)."""
     for c in controllers:
-        ControllerKind.parse(c)         # ValueError naming the choices
+        check_controller(c)             # ValueError naming the choices, or why a package.module:Class does not load
     axes = tuple(axes or default_axes(plan))
     for ax in axes:
         if ax not in AXES:
@@ -556,7 +561,10 @@ def run_comparison(plan, seeds, controllers, plant_cfg, vehicle, ctrl_cfg, ctrl_
     if err:
         raise ValueError(err)
     workers = jobs or os.cpu_count() or 1
-    chosen = choose_engine(engine, plant_cfg, ctrl_cfg, log_dir, len(seeds) / workers)
+    own = [c for c in controllers if not is_builtin(c)]
+    if own and engine == "batch":
+        raise ValueError(f"engine batch flies only the built-in controllers, not {', '.join(own)}; use --engine scalar")
+    chosen = "scalar" if own else choose_engine(engine, plant_cfg, ctrl_cfg, log_dir, len(seeds) / workers)
     t0 = time.monotonic()
     if chosen == "batch":
         cjobs = build_batch_tasks(plan, seeds, controllers, plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, axes,
@@ -573,7 +581,8 @@ def run_comparison(plan, seeds, controllers, plant_cfg, vehicle, ctrl_cfg, ctrl_
 
 def cmd_compare(args) -> int:
     plan = ex.extended(resolve_mission(args.mission), args.duration_s)
-    plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = ex.load_configs(args.plant_config, args.controller_config)
+    plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = ex.load_configs(args.plant_config, args.controller_config,
+                                                                  args.adaptation, args.activation)
     try:
         plant_cfg = configure_plant(plant_cfg, args.wind, args.coupling, args.fidelity)
         bar = ProgressBar(len(args.seeds) + 1, "jobs (seeds + no-wind floor)")

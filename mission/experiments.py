@@ -10,8 +10,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from offboard_ctrl.config import ControllerConfig, load_controller_config
+from offboard_ctrl.config import ControllerConfig, load_controller_config, with_rbf_law
 from offboard_ctrl.kinds import ControllerKind
+from offboard_ctrl.selection import RECOMMENDED_ADAPTATION
 from offboard_ctrl.waypoints import MissionPlan
 from sitl_plant.config import PlantConfig, load_plant_config
 from vehicle_interface.vehicle import VehicleParams, load_vehicle
@@ -54,11 +55,34 @@ def seeds_arg(text: str):
         raise argparse.ArgumentTypeError(f"bad seeds {text!r}: use 1-10 or 1,2,5") from None
 
 
-def load_configs(plant_config=None, controller_config=None):
-    """(plant config, its vehicle, controller config, its vehicle): the packaged defaults for None."""
+def load_configs(plant_config=None, controller_config=None, adaptation=None, activation=None):
+    """(plant config, its vehicle, controller config, its vehicle): the packaged defaults for None; `adaptation`,
+    `activation` (the --adaptation / --activation flags; None: the file's) replace the controller config's."""
     plant_cfg = load_plant_config(plant_config)
-    ctrl_cfg = load_controller_config(controller_config)
+    ctrl_cfg = with_rbf_law(load_controller_config(controller_config), adaptation, activation,
+                            controller_config or "the packaged controller.yaml")
     return plant_cfg, load_vehicle(plant_cfg.vehicle), ctrl_cfg, load_vehicle(ctrl_cfg.vehicle)
+
+
+def growth_remedy(law: str) -> str:
+    """What to do about SF-iDOBC weights that keep growing under adaptation law `law`: the flag to pass."""
+    if law == "paper":
+        return (f"the paper's Eq. (36) has no leakage; pass --adaptation {RECOMMENDED_ADAPTATION} for bounded "
+                f"weights (docs/adaptation.md)")
+    if law != RECOMMENDED_ADAPTATION:
+        return f"adaptation {law} does not bound them here; pass --adaptation {RECOMMENDED_ADAPTATION} (docs/adaptation.md)"
+    return "see docs/adaptation.md (other laws: --adaptation emod, projection)"
+
+
+def growth_warnings(weights: dict, law: str, baseline: str = "") -> list:
+    """One warning line per channel whose weights keep growing ({ch: weight_growth(...)}), naming the remedy;
+    `baseline`: text appended to the last line (e.g. SF-DOBC's IAE on the same seed)."""
+    lines = [f"WARNING: SF-iDOBC weights of channel {ch} still growing at the end of the flight (||Theta|| "
+             f"{w['final']:.3g}, max {w['max']:.3g}): the adaptation law ({law}) is not "
+             f"converging" for ch, w in weights.items() if w["growing"]]
+    if lines:
+        lines.append("  remedy: " + growth_remedy(law) + (f"\n  {baseline}" if baseline else ""))
+    return lines
 
 
 def extended(plan: MissionPlan, duration_s: float | None) -> MissionPlan:
@@ -96,6 +120,16 @@ def weight_growth(theta_norm: np.ndarray) -> dict:
     early, late = float(theta_norm[q:2 * q].mean()), float(theta_norm[-q:].mean())
     return {"final": float(theta_norm[-1]), "max": float(theta_norm.max()),
             "growing": bool(late > 1.0 and late > 1.5 * early)}
+
+
+def same_seed_baseline(plant_cfg: PlantConfig, ctrl_cfg: ControllerConfig, plan: MissionPlan, seed: int,
+                       kind: str = ControllerKind.SF_DOBC) -> dict:
+    """IAE per axis of `kind` flown in-process on the same plan, plant and seed (what a lockstep flight of it gives:
+    the two paths agree bit for bit)."""
+    from .inprocess import fly
+    from .metrics import iae_per_axis
+    flight = fly(plant_cfg, load_vehicle(plant_cfg.vehicle), ctrl_cfg, load_vehicle(ctrl_cfg.vehicle), kind, plan, seed)
+    return iae_per_axis(flight.log, plan, include_psi=plan.name != "square")
 
 
 def paper_summary(analyses: dict) -> dict:
@@ -141,4 +175,6 @@ def format_tables(analyses: dict, header: str) -> str:
                 if w["growing_seeds"]:
                     lines.append(f"WARNING: {exp}: SF-iDOBC weights of channel {ch} still growing at the end of the "
                                  f"flight (adaptation law not converging) on seeds {w['growing_seeds']}")
+            if any(w["growing_seeds"] for w in weights[exp].values()):
+                lines.append("  remedy: " + growth_remedy(analyses[exp].get("config", {}).get("adaptation", "paper")))
     return "\n".join(lines)

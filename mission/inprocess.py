@@ -13,10 +13,11 @@ import numpy as np
 
 from offboard_ctrl.actuators import normalized_controls
 from offboard_ctrl.config import ControllerConfig
-from offboard_ctrl.controllers import CHANNELS, FeedbackLinearizingController, RbfCentres, Reference
+from offboard_ctrl.controllers import CHANNELS, RbfCentres, Reference
 from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.measurement import Measurement
 from offboard_ctrl.rbf import kmeans_centres
+from offboard_ctrl.selection import make_controller
 from offboard_ctrl.waypoints import MissionPlan
 from sitl_plant.config import PlantConfig
 from sitl_plant.dynamics import hover_state
@@ -65,10 +66,10 @@ def start_state(plan: MissionPlan):
 def fly(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: ControllerConfig, ctrl_vehicle: VehicleParams,
         kind: str, plan: MissionPlan, seed: int, centres: RbfCentres | None = None, record_errors: bool = False,
         duration_s: float | None = None, record_lyapunov: bool = False) -> Flight:
-    """One flight of `plan` with controller `kind`, plant wind seeded by `seed`."""
+    """One flight of `plan` with controller `kind` (a built-in kind or package.module:Class, offboard_ctrl.selection),
+    plant wind seeded by `seed`."""
     plant = PlantSim(plant_cfg, vehicle, start_state(plan), seed)
-    ctrl = FeedbackLinearizingController(ctrl_cfg, ctrl_vehicle, kind, centres, plant_cfg.frame_rate_hz,
-                                         track_error=record_errors)
+    ctrl = make_controller(kind, ctrl_cfg, ctrl_vehicle, centres, plant_cfg.frame_rate_hz, track_error=record_errors)
     frames = int(round((duration_s or plan.duration_s) * plant_cfg.frame_rate_hz))
     rows = []
     errors = {ch: [] for ch in CHANNELS}

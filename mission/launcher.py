@@ -22,14 +22,15 @@ from pathlib import Path
 
 import yaml
 
-from offboard_ctrl.config import load_controller_config
+from offboard_ctrl.config import load_controller_config, with_rbf_law
 from offboard_ctrl.kinds import ControllerKind
+from offboard_ctrl.selection import RECOMMENDED_ADAPTATION, add_rbf_arguments, check_controller, controller_arg
 from offboard_ctrl.mission_files import resolve_mission_path
 from offboard_ctrl.waypoints import load_mission
 from sitl_plant.config import load_plant_config
 from vehicle_interface.vehicle import load_vehicle
 
-from .experiments import weight_growth
+from .experiments import growth_warnings, same_seed_baseline, weight_growth
 from .inprocess import train_centres, with_turbulence
 from .logs import mission_yaml, read_controller, read_groundtruth
 from .metrics import iae_per_axis
@@ -202,15 +203,22 @@ def _supervise(children, timeout_s: float) -> None:
 def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lockstep", wind: str | None = None,
                     coupling: str | None = None, seed: int = 1, run_dir: str | None = None,
                     plant_config: str | None = None, controller_config: str | None = None,
-                    timeout_s: float | None = None, progress=None, lockstep_wait: str = "auto") -> dict:
+                    timeout_s: float | None = None, progress=None, lockstep_wait: str = "auto",
+                    adaptation: str | None = None, activation: str | None = None) -> dict:
     """Fly `mission` with the two processes; returns {'experiment', 'controller', 'iae', 'logs', 'wall_time_s',
-    'placement'}. `lockstep_wait`: see placement()."""
+    'placement'} and, when SF-iDOBC's weights keep growing, 'baseline_iae' (SF-DOBC, same seed, in-process).
+    `lockstep_wait`: see placement(); `adaptation`, `activation`: replace the controller config's (None: kept)."""
     where = placement(clock, lockstep_wait)
     t0 = time.monotonic()
     mission_path = resolve_mission_path(mission)
     plan = load_mission(mission_path)
     plant_cfg = with_turbulence(load_plant_config(plant_config), wind, coupling)
-    ctrl_cfg = load_controller_config(controller_config)
+    ctrl_cfg = with_rbf_law(load_controller_config(controller_config), adaptation, activation,
+                            controller_config or "the packaged controller.yaml")
+    try:
+        check_controller(controller)
+    except ValueError as exc:
+        raise LaunchError(str(exc)) from None
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
     run = Path(run_dir) if run_dir else Path("runs") / f"fly-{stamp}-{plan.name}-{controller}-seed{seed}"
     run.mkdir(parents=True, exist_ok=True)
@@ -243,6 +251,8 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
                 "--listen-port", str(ctrl_port), "--vehicle-address", f"127.0.0.1:{plant_port}",
                 "--log-dir", str(run / "controller"), "--nominal-rate-hz", repr(plant_cfg.frame_rate_hz),
                 "--spin-wait-wall-s", repr(where.spin_wait_s), *ctrl_args]
+    ctrl_cli += [arg for flag, v in (("--adaptation", adaptation), ("--activation", activation)) if v
+                 for arg in (flag, v)]
     if controller_config:
         ctrl_cli += ["--config", controller_config]
     if timeout_s is None:
@@ -272,7 +282,11 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
     if clog is not None:
         weights = {ch: weight_growth(clog[f"{ch}_theta_norm"]) for ch in ("x", "y", "z", "psi")
                    if f"{ch}_theta_norm" in clog}
+    baseline = {}
+    if any(w["growing"] for w in weights.values()):
+        baseline = same_seed_baseline(plant_cfg, ctrl_cfg, plan, seed)
     return {"experiment": plan.name, "controller": controller, "iae": iae, "weights": weights,
+            "adaptation": ctrl_cfg.rbf.adaptation, "baseline_iae": baseline,
             "wind": plant_cfg.wind.turbulence,
             "coupling": plant_cfg.coupling,
             "logs": {"run": str(run), "groundtruth": str(gt_path), "telemetry": str(run / "plant" / "telemetry.tlog"),
@@ -294,9 +308,10 @@ def cmd_fly(args) -> int:
     signal.signal(signal.SIGTERM, _raise_interrupt)     # so the children are stopped on SIGTERM too
     try:
         wind = args.wind or (None if args.plant_config else "light")
+        adaptation = args.adaptation or (None if args.controller_config else RECOMMENDED_ADAPTATION)
         res = fly_two_process(args.mission, args.controller, args.clock, wind, args.coupling, args.seed,
                               args.log_dir, args.plant_config, args.controller_config, args.timeout_s, progress,
-                              args.lockstep_wait)
+                              args.lockstep_wait, adaptation, args.activation)
     except LaunchError as exc:
         print(f"sitl-mission fly: {exc}", file=sys.stderr)
         return 1
@@ -310,11 +325,11 @@ def cmd_fly(args) -> int:
         print(f"{res['experiment']} mission, {res['controller']}, clock {args.clock}, wind {res['wind']}, "
               f"coupling {res['coupling']}, seed {args.seed}: IAE "
               + ", ".join(f"{k} {v:.4f}" for k, v in res["iae"].items()))
-    for ch, w in res["weights"].items():
-        if w["growing"]:
-            print(f"WARNING: SF-iDOBC weights of channel {ch} still growing at the end of the flight "
-                  f"(||Theta|| {w['final']:.3g}, max {w['max']:.3g}): the adaptation law is not converging",
-                  file=sys.stderr)
+    base = res["baseline_iae"]
+    for line in growth_warnings(res["weights"], res["adaptation"], base and (
+            "SF-DOBC on the same mission and seed (in-process, as lockstep flies it): IAE "
+            + ", ".join(f"{k} {v:.4f}" for k, v in base.items()))):
+        print(line, file=sys.stderr)
     for name, path in res["logs"].items():
         print(f"  {name}: {path}", file=out)
     print(f"wall time {res['wall_time_s']:.1f} s", file=out)
@@ -324,7 +339,8 @@ def cmd_fly(args) -> int:
 def register(sub):
     f = sub.add_parser("fly", help="fly a mission with sitl-plant and offboard-ctrl as two processes over MAVLink")
     f.add_argument("mission", help="a mission file (YAML or QGC WPL 110) or a packaged mission: hover, square")
-    f.add_argument("--controller", choices=ControllerKind.names(), default=ControllerKind.SF_IDOBC.value)
+    f.add_argument("--controller", type=controller_arg, default=ControllerKind.SF_IDOBC.value,
+                   help=f"{' | '.join(ControllerKind.names())} or package.module:Class (docs/controllers.md)")
     f.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     f.add_argument("--wind", choices=("none", "light", "moderate", "severe"), default=None,
                    help="turbulence preset (default: light, as repro; with --plant-config: that file's wind)")
@@ -338,4 +354,6 @@ def register(sub):
     f.add_argument("--lockstep-wait", choices=("auto", "spin", "block"), default="auto",
                    help="lockstep: spin = plant and controller on two CPUs, polling for each other (auto with >= 2 "
                         "CPUs; two busy CPUs for the flight); block = both on one CPU, sleeping")
+    add_rbf_arguments(f, f"{RECOMMENDED_ADAPTATION} (bounded weights, README), or with --controller-config that "
+                         f"file's")
     f.set_defaults(func=cmd_fly)

@@ -1,6 +1,7 @@
 """`offboard-ctrl`: the controller process (SF, SF-DOBC, SF-iDOBC) for the sitl-plant vehicle over MAVLink/UDP.
 
-    offboard-ctrl --mission FILE [--config ctrl.yaml] [--controller SF|SF-DOBC|SF-iDOBC] [--centres FILE]
+    offboard-ctrl --mission FILE [--config ctrl.yaml] [--controller SF|SF-DOBC|SF-iDOBC|package.module:Class]
+                  [--adaptation LAW] [--activation paper|gaussian] [--centres FILE | --seed N --wind W]
                   [--listen-port 14540] [--vehicle-address HOST:PORT] [--system-id 2] [--target-system 1]
                   [--log-dir DIR] [--peer-timeout-s 10] [--nominal-rate-hz 500] [--host 127.0.0.1]
 
@@ -12,7 +13,9 @@ from __future__ import annotations
 import argparse
 import gc
 import signal
+import subprocess
 import sys
+import time
 from datetime import datetime, timezone
 from pathlib import Path
 
@@ -21,9 +24,10 @@ import yaml
 from vehicle_interface.transport import TransportError, UdpTransport, parse_address
 from vehicle_interface.vehicle import load_vehicle
 
-from .config import ConfigError, load_controller_config
-from .controllers import FeedbackLinearizingController, RbfCentres
+from .config import ConfigError, load_controller_config, with_rbf_law
+from .controllers import RbfCentres
 from .kinds import ControllerKind
+from .selection import add_rbf_arguments, controller_arg, is_builtin, make_controller
 from .links import SitlActuatorLink
 from .process import EXIT_USAGE, ControllerProcess, LoopOptions, RunLog
 from .mission_files import resolve_mission
@@ -42,8 +46,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", help="controller YAML (default: the packaged controller.yaml)")
     p.add_argument("--mission", required=True, help="mission file (YAML or QGC WPL 110) or a packaged mission: "
                    "hover, square, square.waypoints")
-    p.add_argument("--controller", choices=ControllerKind.names(), help="override the config's controller")
-    p.add_argument("--centres", help="RBF centres YAML (keys x, y, z, psi: {centres, widths}); SF-iDOBC needs it")
+    p.add_argument("--controller", type=controller_arg, default=None,
+                   help=f"{' | '.join(ControllerKind.names())} or package.module:Class (your own, docs/controllers.md); "
+                        "default: the config's controller (SF-iDOBC)")
+    add_rbf_arguments(p)
+    p.add_argument("--centres", help="RBF centres YAML (keys x, y, z, psi: {centres, widths}) for SF-iDOBC; "
+                                     "default: trained here by the k-means training flight `sitl-mission fly` runs")
+    p.add_argument("--seed", type=int, default=1, help="without --centres: the wind seed of the training flight "
+                                                      "(the plant's --seed, so the centres equal fly's) (1)")
+    p.add_argument("--wind", choices=("none", "light", "moderate", "severe"), default="light",
+                   help="without --centres: the training flight's turbulence (light)")
     p.add_argument("--listen-port", type=int, default=14540, help="UDP port to receive telemetry on (14540)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind (127.0.0.1)")
     p.add_argument("--vehicle-address", help="HOST:PORT of the vehicle (default: learnt from its datagrams)")
@@ -89,6 +101,30 @@ def load_centres(path: str) -> RbfCentres:
         raise UsageError(f"{path}: bad centres: {exc}") from None
 
 
+def train_centres(args, log_dir: Path, stderr=sys.stderr) -> RbfCentres:
+    """No --centres: the k-means training flight of `sitl-mission fly`, run by `sitl-mission train-centres` in a
+    child process (offboard_ctrl does not import the simulator), its centres written to log_dir/centres.yaml."""
+    out = log_dir / "centres.yaml"
+    cmd = [sys.executable, "-m", "mission.cli", "train-centres", str(args.mission), "--seed", str(args.seed),
+           "--wind", args.wind, "--out", str(out)]
+    if args.config:
+        cmd += ["--controller-config", str(args.config)]
+    print(f"{PROG}: no --centres given: training the RBF centres with the k-means training flight sitl-mission fly "
+          f"runs (an SF flight of the mission, packaged plant, wind {args.wind}, seed {args.seed}): "
+          f"sitl-mission train-centres {args.mission} --seed {args.seed} --wind {args.wind} --out {out}",
+          file=stderr, flush=True)
+    t0 = time.monotonic()
+    try:
+        done = subprocess.run(cmd, stdin=subprocess.DEVNULL, capture_output=True, text=True)
+    except OSError as exc:
+        raise UsageError(f"cannot run the training flight: {exc}") from None
+    if done.returncode != 0:
+        last = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        raise UsageError(f"the training flight failed (pass --centres FILE instead): {last}")
+    print(f"{PROG}: centres written to {out} ({time.monotonic() - t0:.1f} s)", file=stderr, flush=True)
+    return load_centres(str(out))
+
+
 def default_log_dir() -> Path:
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%SZ")
     base = Path("runs") / f"ctrl-{stamp}"
@@ -100,21 +136,26 @@ def default_log_dir() -> Path:
 
 def setup(args):
     """Everything that can fail because of the user's input, before the loop starts."""
-    cfg = load_controller_config(args.config)
+    cfg = with_rbf_law(load_controller_config(args.config), args.adaptation, args.activation,
+                       args.config or "the packaged controller.yaml")
     vehicle = load_vehicle(cfg.vehicle)
-    kind = ControllerKind.parse(args.controller or cfg.controller)
+    name = args.controller or cfg.controller
     centres = load_centres(args.centres) if args.centres else None
-    if kind.has_rbf and centres is None:
-        raise UsageError("SF-iDOBC needs --centres FILE (RBF centres from the k-means training flight, "
-                         "a YAML mapping x, y, z, psi -> {centres, widths})")
     plan = resolve_mission(args.mission)
     if args.peer_timeout_s <= 0 or args.nominal_rate_hz <= 0:
         raise UsageError("--peer-timeout-s and --nominal-rate-hz must be positive")
     if not 0.0 <= args.spin_wait_wall_s <= 0.05:        # also false for NaN
         raise UsageError("--spin-wait-wall-s must be between 0 and 0.05 s")
     address = vehicle_address(args.vehicle_address)
+    log_dir = Path(args.log_dir) if args.log_dir else default_log_dir()
+    if is_builtin(name) and ControllerKind.parse(name).has_rbf and centres is None:
+        try:
+            log_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UsageError(f"cannot create log directory: {exc}") from None
+        centres = train_centres(args, log_dir)
     try:
-        controller = FeedbackLinearizingController(cfg, vehicle, kind, centres, args.nominal_rate_hz)
+        controller = make_controller(name, cfg, vehicle, centres, args.nominal_rate_hz)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     try:
@@ -124,7 +165,7 @@ def setup(args):
     link = SitlActuatorLink(transport, vehicle, system_id=args.system_id, target_system=args.target_system,
                             vehicle_address=address)
     try:
-        log = RunLog(Path(args.log_dir) if args.log_dir else default_log_dir())
+        log = RunLog(log_dir)
     except OSError as exc:
         transport.close()
         raise UsageError(f"cannot create log directory: {exc}") from None

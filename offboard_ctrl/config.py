@@ -8,7 +8,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
-from typing import Literal
+from typing import Literal, get_args, get_type_hints
 
 from vehicle_interface.vehicle import packaged_vehicle_path
 from vehicle_interface.yamlconfig import ConfigError, build, load_yaml, resolve_named_file
@@ -117,4 +117,28 @@ def load_controller_config(path: str | Path | None = None) -> ControllerConfig:
     return cfg
 
 
-__all__ = ["ConfigError", "ControllerConfig", "load_controller_config", "default_path"]
+ADAPTATIONS = get_args(get_type_hints(RbfConfig)["adaptation"])    # paper, sigma, emod, projection, deadzone
+ACTIVATIONS = get_args(get_type_hints(RbfConfig)["activation"])    # paper, gaussian
+
+
+def with_rbf_law(cfg: ControllerConfig, adaptation: str | None = None, activation: str | None = None,
+                 source: str = "the controller config") -> ControllerConfig:
+    """`cfg` with rbf.adaptation / rbf.activation replaced (None: kept); ConfigError if the chosen law's
+    parameter is missing from `source`."""
+    rb = cfg.rbf
+    if adaptation is not None and adaptation not in ADAPTATIONS:
+        raise ConfigError(f"unknown adaptation {adaptation!r}: choose from {', '.join(ADAPTATIONS)}")
+    if activation is not None and activation not in ACTIVATIONS:
+        raise ConfigError(f"unknown activation {activation!r}: choose from {', '.join(ACTIVATIONS)}")
+    rb = replace(rb, adaptation=adaptation or rb.adaptation, activation=activation or rb.activation)
+    if rb == cfg.rbf:
+        return cfg
+    try:
+        rb.validate()
+    except ValueError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    return replace(cfg, rbf=rb)
+
+
+__all__ = ["ADAPTATIONS", "ACTIVATIONS", "ConfigError", "ControllerConfig", "load_controller_config",
+           "default_path", "with_rbf_law"]

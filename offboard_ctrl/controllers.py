@@ -1,7 +1,7 @@
 """SF (Eq. 16), SF-DOBC (Eqs. 18-22) and SF-iDOBC (Eqs. 25-36) on the feedback-linearized quadrotor.
 
-One object, one interface for all three: `step(measurement, reference) -> Setpoint`, the time step taken from
-the measurement's time stamps. The controller sees only what a vehicle measures (position, velocity,
+One object, one interface for all three, and for a user's own controller (`Controller`, docs/controllers.md):
+`step(measurement, reference) -> Setpoint`, the time step taken from the measurement's time stamps. The controller sees only what a vehicle measures (position, velocity,
 attitude, body rates, IMU specific force). Per channel j in {x, y, z, psi}, w_j = [q, q', q'', q'''] or
 [psi, psi'] is built as:
     q, q'  : measured position and velocity;
@@ -98,7 +98,34 @@ class ChannelState:
     gain: float = 0.0                                 # 1 - exp(-L_d dt)
 
 
-class FeedbackLinearizingController:
+class Controller:
+    """The controller interface every process and in-process flight drives (specified in docs/controllers.md).
+
+    Built as `cls(vehicle=VehicleParams, nominal_rate_hz=float)` by offboard_ctrl.selection for
+    `--controller package.module:Class`. `step(meas, ref)`: one control step on a new telemetry frame (NED/FRD as
+    on the wire; `to_paper_frame(meas)` gives the paper's z-up view) to the reference (z-up position, yaw) ->
+    Setpoint (thrust N along body up, torques N m about body forward, left, up); the time step is the difference
+    of the frames' `time_usec`. `reset()`: forget all state (the next step is a first step). `hover_setpoint`:
+    what is sent when a step cannot be trusted. `log_values()`: 12 numbers for controller.csv ([] logs nan).
+    """
+    kind = "custom"          # the name in logs and summaries (the loader sets the --controller text)
+    vehicle: VehicleParams
+
+    def step(self, meas: Measurement, ref: Reference) -> Setpoint:
+        raise NotImplementedError
+
+    def reset(self) -> None:
+        """Forget all state; the next step() is a first step."""
+
+    def hover_setpoint(self, reason: str) -> Setpoint:
+        return Setpoint(self.vehicle.mass_kg * self.vehicle.gravity_m_s2, (0.0, 0.0, 0.0), held=True, reason=reason)
+
+    def log_values(self) -> list:
+        """d_hat, v_nn, ||Theta|| per channel x, y, z, psi (12 numbers) or [] (logged as nan)."""
+        return []
+
+
+class FeedbackLinearizingController(Controller):
     """SF, SF-DOBC or SF-iDOBC (`kind`), the paper's gains by default."""
 
     def __init__(self, cfg: ControllerConfig, vehicle: VehicleParams, kind: str | None = None,
@@ -181,6 +208,11 @@ class FeedbackLinearizingController:
             e = expm(big * dt)
             self._zoh_cache[key] = (e[:n, :n].tolist(), e[:n, n].tolist())   # python floats: fast scalar math
         return self._zoh_cache[key]
+
+    def reset(self) -> None:
+        """Forget the flight: observer, reference model, weights and the dynamic extension start again."""
+        self.started = False
+        self.channels = {}
 
     # -- one step ------------------------------------------------------------------------------------------
     def hover_setpoint(self, reason: str) -> Setpoint:
