@@ -322,7 +322,8 @@ def cmd_fly(args) -> int:
         out = sys.stderr
     else:
         out = sys.stdout
-        print(f"{res['experiment']} mission, {res['controller']}, clock {args.clock}, wind {res['wind']}, "
+        law = f" (adaptation {res['adaptation']})" if res["controller"] == ControllerKind.SF_IDOBC else ""
+        print(f"{res['experiment']} mission, {res['controller']}{law}, clock {args.clock}, wind {res['wind']}, "
               f"coupling {res['coupling']}, seed {args.seed}: IAE "
               + ", ".join(f"{k} {v:.4f}" for k, v in res["iae"].items()))
     base = res["baseline_iae"]

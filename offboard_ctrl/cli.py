@@ -101,9 +101,10 @@ def load_centres(path: str) -> RbfCentres:
         raise UsageError(f"{path}: bad centres: {exc}") from None
 
 
-def train_centres(args, log_dir: Path, stderr=sys.stderr) -> RbfCentres:
+def train_centres(args, log_dir: Path, stderr=None) -> RbfCentres:
     """No --centres: the k-means training flight of `sitl-mission fly`, run by `sitl-mission train-centres` in a
     child process (offboard_ctrl does not import the simulator), its centres written to log_dir/centres.yaml."""
+    stderr = stderr or sys.stderr
     out = log_dir / "centres.yaml"
     cmd = [sys.executable, "-m", "mission.cli", "train-centres", str(args.mission), "--seed", str(args.seed),
            "--wind", args.wind, "--out", str(out)]

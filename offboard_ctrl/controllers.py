@@ -147,7 +147,8 @@ class FeedbackLinearizingController(Controller):
             self._p[ch] = p.tolist()
             self._p_b[ch] = [float(x) for x in p[:, -1]]   # P B: the last column of P
             if cfg.rbf.adaptation != "paper":              # robust laws: normalised step, c = kappa / g_crit
-                self._norm_c[ch] = cfg.rbf.step_normalization / rbf.critical_step_gain(k, q)
+                # a python float, so Theta stays python floats (numpy scalars would reach controller.csv as np.float64(..))
+                self._norm_c[ch] = float(cfg.rbf.step_normalization / rbf.critical_step_gain(k, q))
         self._observer = self.kind.has_observer       # d_hat: SF-DOBC and SF-iDOBC
         self._adaptive = self.kind.has_rbf            # RBF compensator v_nn
         self._min_thrust_n = cfg.guard.min_thrust_n
