@@ -13,6 +13,7 @@ from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.mission_files import resolve_mission
 from offboard_ctrl.waypoints import MissionError
 from sitl_plant.config import ConfigError as PlantConfigError
+from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
 
 from . import experiments as ex
 from . import launcher
@@ -33,7 +34,7 @@ def run_repro(plans: dict, seeds, plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, jo
 
 
 def cmd_repro(args) -> int:
-    from .compare import ProgressBar, json_safe
+    from .compare import ProgressBar, json_safe, seeds_text
     plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = ex.load_configs(args.plant_config, args.controller_config)
     plant_cfg = with_turbulence(plant_cfg, args.wind, args.coupling)
     exps = ex.EXPERIMENTS if args.experiment == "all" else (args.experiment,)
@@ -45,7 +46,7 @@ def cmd_repro(args) -> int:
         print(json.dumps(json_safe(ex.paper_summary(analyses))))
     else:
         header = (f"sitl-mission repro: coupling {plant_cfg.coupling}, wind {plant_cfg.wind.turbulence}, seeds "
-                  f"{args.seeds[0]}-{args.seeds[-1]} ({len(args.seeds)}), "
+                  f"{seeds_text(args.seeds)}, "
                   f"{plant_cfg.physics_rate_hz:g} Hz physics / {plant_cfg.frame_rate_hz:g} Hz control, "
                   f"RBF activation {ctrl_cfg.rbf.activation}, adaptation {ctrl_cfg.rbf.adaptation}")
         print(ex.format_tables(analyses, header))
@@ -59,15 +60,16 @@ def cmd_repro(args) -> int:
 
 
 def build_parser():
-    p = argparse.ArgumentParser(prog="sitl-mission", description=__doc__)
+    p = argparse.ArgumentParser(prog="sitl-mission", description=__doc__, formatter_class=HelpFormatter, epilog=RELATIVE_PATHS)
     sub = p.add_subparsers(dest="command", required=True)
-    r = sub.add_parser("repro", help="the paper's experiments in-process: SF, SF-DOBC, SF-iDOBC over seeds")
+    r = sub.add_parser("repro", help="the paper's experiments in-process: SF, SF-DOBC, SF-iDOBC over seeds",
+                       formatter_class=HelpFormatter, epilog=RELATIVE_PATHS)
     r.add_argument("--experiment", choices=("hover", "square", "all"), default="all")
     r.add_argument("--coupling", choices=("force", "matched"), default=None,
                    help="default: the plant config's (force)")
     r.add_argument("--wind", choices=("none", "light", "moderate", "severe"), default="light")
     r.add_argument("--seeds", type=ex.seeds_arg, default=list(range(1, 11)), help="e.g. 1-10 (default) or 1,4,9")
-    r.add_argument("--duration-s", type=float, default=None, help="hold the last waypoint until this time")
+    r.add_argument("--duration-s", type=float, default=None, help="hold the last waypoint until this time (default: the mission's own length)")
     r.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
     r.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     r.add_argument("--plant-config", default=None, help="plant YAML (default: the packaged one)")

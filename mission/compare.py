@@ -8,7 +8,6 @@ engines, statistics, the --json shape, executors): docs/compare.md.
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
@@ -30,6 +29,8 @@ from sitl_plant.plant import PlantSim
 
 from . import experiments as ex
 from .batch import BatchTask, batch_unsupported, run_batch_task
+from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
+
 from .executors import EXECUTORS, make_executor
 from .inprocess import fly, start_state, train_centres, with_turbulence
 from .metrics import iae_per_axis
@@ -447,6 +448,20 @@ def num(v, width: int = 0) -> str:
     return f"{s:>{width}}" if width else s
 
 
+def spread(s: dict, sep: str = " +- ") -> str:
+    """'mean +- std' ('mean +- n/a (1 seed)' when the std is undefined) of a mean_ci dict."""
+    if s["std"] is None or not math.isfinite(s["std"]):
+        return num(s["mean"]) + sep + "n/a (1 seed)"
+    return num(s["mean"]) + sep + num(s["std"])
+
+
+def interval(ci) -> str:
+    """'[lo, hi]', or '' when it is undefined (one seed)."""
+    if any(v is None or not math.isfinite(v) for v in ci):
+        return ""
+    return "[" + num(ci[0]) + ", " + num(ci[1]) + "]"
+
+
 def seeds_text(seeds) -> str:
     s = list(seeds)
     contiguous = s == list(range(s[0], s[0] + len(s)))
@@ -467,9 +482,9 @@ def format_text(a: dict) -> str:
              f"{'Controller':<{w0}}" + "".join(f"{ax:>{w}}" for ax in axes)]
     for c in ctrls:
         s = a["iae"][c]
-        lines.append(f"{c:<{w0}}" + "".join(f"{num(s[ax]['mean']) + ' +- ' + num(s[ax]['std']):>{w}}" for ax in axes))
-        lines.append(f"{'':<{w0}}" + "".join(
-            f"{'[' + num(s[ax]['ci95'][0]) + ', ' + num(s[ax]['ci95'][1]) + ']':>{w}}" for ax in axes))
+        lines.append(f"{c:<{w0}}" + "".join(f"{spread(s[ax]):>{w}}" for ax in axes))
+        if len(a["seeds"]) > 1:
+            lines.append(f"{'':<{w0}}" + "".join(f"{interval(s[ax]['ci95']):>{w}}" for ax in axes))
     if a.get("no_wind_floor"):
         lines.append(f"{'No-wind floor (SF)':<{w0}}" + "".join(f"{num(a['no_wind_floor'][ax]):>{w}}" for ax in axes))
     if a["reduction_pct"]:
@@ -477,7 +492,7 @@ def format_text(a: dict) -> str:
                       f"{a['baseline']}): mean [95 % CI]; 'of means' = reduction of the mean IAE"]
         for c, r in a["reduction_pct"].items():
             lines.append(f"{c:<{w0}}" + "".join(
-                f"{num(r[ax]['mean']) + ' [' + num(r[ax]['ci95'][0]) + ', ' + num(r[ax]['ci95'][1]) + ']':>{w}}"
+                f"{(num(r[ax]['mean']) + ' ' + interval(r[ax]['ci95'])).strip():>{w}}"
                 for ax in axes))
             lines.append(f"{'  of means':<{w0}}" + "".join(f"{num(r[ax]['of_means']):>{w}}" for ax in axes))
     lines += ["", "Win share (fraction of seeds with the lowest IAE; exact ties split)"]
@@ -517,7 +532,7 @@ def add_common_run_options(p, jobs_help="worker processes (default: all cores)")
 
 def add_parser(sub):
     p = sub.add_parser("compare", help="paired Monte-Carlo comparison of controllers on one mission (in-process)",
-                       description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter, epilog=RELATIVE_PATHS)
     p.add_argument("mission", help="packaged mission name (hover, square) or a mission file")
     p.add_argument("--controllers", type=_csv_list, default=list(ControllerKind),
                    help="comma-separated, e.g. SF,SF-DOBC,SF-iDOBC (default)")
@@ -530,10 +545,10 @@ def add_parser(sub):
     p.add_argument("--wind", choices=("none", "light", "moderate", "severe"), default="light")
     p.add_argument("--axes", type=_csv_list, default=None,
                    help="default: x,y,z plus psi when the mission commands a heading change")
-    p.add_argument("--duration-s", type=float, default=None, help="hold the last waypoint until this time")
+    p.add_argument("--duration-s", type=float, default=None, help="hold the last waypoint until this time (default: the mission's own length)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
-    p.add_argument("--boxplot", default=None, metavar="FILE.png", help="box plot of IAE per controller and axis")
-    p.add_argument("--log-dir", default=None, help="write <dir>/<controller>/seed-<n>/groundtruth.csv etc.")
+    p.add_argument("--boxplot", default=None, metavar="FILE.png", help="box plot of IAE per controller and axis (default: none)")
+    p.add_argument("--log-dir", default=None, help="write <dir>/<controller>/seed-<n>/groundtruth.csv etc. (default: no logs)")
     p.add_argument("--log-seeds", type=ex.seeds_arg, default=None, help="with --log-dir: only these seeds (default all)")
     add_common_run_options(p)
     p.set_defaults(func=cmd_compare)

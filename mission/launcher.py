@@ -27,6 +27,7 @@ from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.mission_files import resolve_mission_path
 from offboard_ctrl.waypoints import load_mission
 from sitl_plant.config import load_plant_config
+from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
 from vehicle_interface.vehicle import load_vehicle
 
 from .experiments import weight_growth
@@ -145,15 +146,29 @@ class Placement:
     spin_wait_s: float
 
 
-def placement(clock: str, wait: str = "auto", cpus=None) -> Placement:
+SPIN_MIN_IDLE_CPUS = 1.5    # auto spins only with this many CPUs' worth idle (README: "How a lockstep pair waits")
+
+
+def busy_cpus(cpus) -> float:
+    """CPUs' worth of other work on `cpus` now: the 1-minute load average scaled to our share of the machine
+    (0.0 where the OS has no load average)."""
+    try:
+        load = os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return 0.0
+    return load * len(cpus) / max(os.cpu_count() or 1, len(cpus))
+
+
+def placement(clock: str, wait: str = "auto", cpus=None, load: float | None = None) -> Placement:
     """Lockstep is a strict alternation: only one of the two processes computes at a time.
 
     - "spin" (auto with >= 2 CPUs): the controller on the first allowed CPU, the plant on the second, each polling
       its socket for up to SPIN_WAIT_S before it sleeps. No CPU goes idle between hand-overs: waking an idle CPU
       is what costs (a bare UDP round trip between two CPUs: 88-90 us sleeping, 7-9 us polling, here on a VM),
       and each process keeps its caches. Costs two busy CPUs for the flight.
-    - "block" (auto with one CPU): both on one CPU, sleeping in select(); each hand-over a context switch. Never
-      spin on a shared CPU: the poller would hold the CPU its peer needs. Two lockstep flights at once on the
+    - "block" (auto with one CPU, or with fewer than SPIN_MIN_IDLE_CPUS idle: `load`, CPUs' worth of other
+      work, measured by busy_cpus() unless given): both on one CPU, sleeping in select(); each hand-over a
+      context switch. Never spin on a shared CPU: the poller would hold the CPU its peer needs. Two lockstep flights at once on the
       same CPUs share them too: fly them with "block" (or one after the other).
     realtime: no pinning, no polling (frames are paced by the wall clock)."""
     if wait not in ("auto", "spin", "block"):
@@ -170,6 +185,8 @@ def placement(clock: str, wait: str = "auto", cpus=None) -> Placement:
                           f"({cpus[0]}): a poller on a shared CPU holds the CPU its peer needs")
     if wait == "block" or len(cpus) < 2:
         return Placement("block", cpus[0], cpus[0], 0.0)
+    if wait == "auto" and len(cpus) - (busy_cpus(cpus) if load is None else load) < SPIN_MIN_IDLE_CPUS:
+        return Placement("block", cpus[0], cpus[0], 0.0)     # a poller on a busy CPU holds what its peer needs
     return Placement("spin", cpus[0], cpus[1], SPIN_WAIT_S)
 
 
@@ -322,19 +339,21 @@ def cmd_fly(args) -> int:
 
 
 def register(sub):
-    f = sub.add_parser("fly", help="fly a mission with sitl-plant and offboard-ctrl as two processes over MAVLink")
+    f = sub.add_parser("fly", help="fly a mission with sitl-plant and offboard-ctrl as two processes over MAVLink",
+                       formatter_class=HelpFormatter, epilog=RELATIVE_PATHS)
     f.add_argument("mission", help="a mission file (YAML or QGC WPL 110) or a packaged mission: hover, square")
     f.add_argument("--controller", choices=ControllerKind.names(), default=ControllerKind.SF_IDOBC.value)
     f.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
     f.add_argument("--wind", choices=("none", "light", "moderate", "severe"), default=None,
                    help="turbulence preset (default: light, as repro; with --plant-config: that file's wind)")
-    f.add_argument("--coupling", choices=("force", "matched"), default=None)
+    f.add_argument("--coupling", choices=("force", "matched"), default=None,
+                   help="how the wind enters the model (default: the plant config's, force)")
     f.add_argument("--seed", type=int, default=1)
-    f.add_argument("--json", action="store_true")
-    f.add_argument("--log-dir", default=None, help="run folder (default ./runs/fly-<time>-<mission>-...)")
-    f.add_argument("--plant-config", default=None)
-    f.add_argument("--controller-config", default=None)
-    f.add_argument("--timeout-s", type=float, default=None, help="wall-time limit for the whole flight")
+    f.add_argument("--json", action="store_true", help="print the IAE as one JSON object")
+    f.add_argument("--log-dir", default=None, help="run folder, relative to the current folder (default ./runs/fly-<time>-<mission>-...)")
+    f.add_argument("--plant-config", default=None, help="plant YAML (default: the packaged one)")
+    f.add_argument("--controller-config", default=None, help="controller YAML (default: the packaged one)")
+    f.add_argument("--timeout-s", type=float, default=None, help="wall-time limit for the whole flight (default: 120 s plus the mission's length, 3x it in realtime)")
     f.add_argument("--lockstep-wait", choices=("auto", "spin", "block"), default="auto",
                    help="lockstep: spin = plant and controller on two CPUs, polling for each other (auto with >= 2 "
                         "CPUs; two busy CPUs for the flight); block = both on one CPU, sleeping")

@@ -19,7 +19,6 @@ no display needed).
 """
 from __future__ import annotations
 
-import argparse
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +28,8 @@ import numpy as np
 from offboard_ctrl.controllers import CHANNELS
 from offboard_ctrl.mission_files import resolve_mission
 from offboard_ctrl.waypoints import MissionError, MissionPlan
+
+from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
 
 from .logs import LogError, read_controller, read_groundtruth, read_meta, read_mission, theta_norms
 
@@ -281,11 +282,11 @@ def plot_flights(dirs, out_dir, labels=None, mission: MissionPlan | None = None,
 def add_parser(sub):
     p = sub.add_parser("plot", help="figures from flight logs (wind, trajectory, position, heading, weights)",
                        description=__doc__.split("\n\n")[0] + "\n\n" + __doc__.split("\n\n")[1],
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+                       formatter_class=HelpFormatter, epilog=RELATIVE_PATHS)
     p.add_argument("log_dirs", nargs="+", metavar="LOG_DIR", help="directories with groundtruth.csv")
     p.add_argument("--labels", default=None, help="comma-separated legend labels, one per LOG_DIR "
                                                   "(default: the controller names in the logs)")
-    p.add_argument("--out", default="plots", help="output directory (default ./plots)")
+    p.add_argument("--out", default="plots", help="output directory, relative to the current folder (default ./plots)")
     p.add_argument("--mission", default=None, help="packaged mission name or file (default: the one in the logs)")
     p.add_argument("--dpi", type=int, default=110)
     p.set_defaults(func=cmd_plot)

@@ -38,6 +38,7 @@ from sitl_plant.config import PlantConfig
 
 from . import compare as cmp
 from . import experiments as ex
+from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
 from .inprocess import training_seed
 from .logs import flight_dir, read_groundtruth
 from .statistics import reduction_pct
@@ -432,10 +433,11 @@ def _mission_override(text: str):
 
 def add_parser(sub):
     p = sub.add_parser("report", help="generate docs/results.md: all comparisons, the paper's tables, figures",
-                       description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=__doc__.split("\n\n")[0], formatter_class=HelpFormatter, epilog=RELATIVE_PATHS)
     p.add_argument("--seeds", type=ex.seeds_arg, default=list(range(1, 101)), help="default 1-100")
-    p.add_argument("--out", default="docs/results.md")
-    p.add_argument("--figures", default="docs/figures", help="directory for the PNG files")
+    p.add_argument("--out", default="docs/results.md", help="the Markdown report, relative to the current folder "
+                   "(run it from the checkout to update the project's docs/results.md)")
+    p.add_argument("--figures", default="docs/figures", help="directory for the PNG files, relative to the current folder")
     p.add_argument("--couplings", type=cmp._csv_list, default=["force", "matched"])
     p.add_argument("--fidelities", type=cmp._csv_list, default=None, help="default: every fidelity the plant has")
     p.add_argument("--experiments", type=cmp._csv_list, default=list(ex.EXPERIMENTS))

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import yaml
 
+from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
 from vehicle_interface.transport import TransportError, UdpTransport, parse_address
 from vehicle_interface.vehicle import load_vehicle
 
@@ -37,23 +38,24 @@ class UsageError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, description="Offboard feedback-linearizing quadrotor controller "
+    p = argparse.ArgumentParser(prog=PROG, formatter_class=HelpFormatter, epilog=RELATIVE_PATHS, description="Offboard feedback-linearizing quadrotor controller "
                                 "(SF / SF-DOBC / SF-iDOBC) for a MAVLink vehicle over UDP.")
     p.add_argument("--config", help="controller YAML (default: the packaged controller.yaml)")
     p.add_argument("--mission", required=True, help="mission file (YAML or QGC WPL 110) or a packaged mission: "
                    "hover, square, square.waypoints")
-    p.add_argument("--controller", choices=ControllerKind.names(), help="override the config's controller")
-    p.add_argument("--centres", help="RBF centres YAML (keys x, y, z, psi: {centres, widths}); SF-iDOBC needs it")
-    p.add_argument("--listen-port", type=int, default=14540, help="UDP port to receive telemetry on (14540)")
-    p.add_argument("--host", default="127.0.0.1", help="address to bind (127.0.0.1)")
+    p.add_argument("--controller", choices=ControllerKind.names(), help="override the config's controller (default: the config's controller)")
+    p.add_argument("--centres", help="RBF centres YAML (keys x, y, z, psi: {centres, widths}); SF-iDOBC needs "
+                   "it (default: none)")
+    p.add_argument("--listen-port", type=int, default=14540, help="UDP port to receive telemetry on")
+    p.add_argument("--host", default="127.0.0.1", help="address to bind")
     p.add_argument("--vehicle-address", help="HOST:PORT of the vehicle (default: learnt from its datagrams)")
-    p.add_argument("--system-id", type=int, default=2, help="our MAVLink system id (2)")
-    p.add_argument("--target-system", type=int, default=1, help="the vehicle's MAVLink system id (1)")
+    p.add_argument("--system-id", type=int, default=2, help="our MAVLink system id")
+    p.add_argument("--target-system", type=int, default=1, help="the vehicle's MAVLink system id")
     p.add_argument("--log-dir", help="log directory (default ./runs/ctrl-<UTC timestamp>)")
     p.add_argument("--peer-timeout-s", type=float, default=10.0,
-                   help="exit 3 after this many wall seconds without telemetry (10)")
+                   help="exit 3 after this many wall seconds without telemetry")
     p.add_argument("--nominal-rate-hz", type=float, default=500.0,
-                   help="the vehicle's frame rate, for the controller's first step (500)")
+                   help="the vehicle's frame rate, for the controller's first step")
     p.add_argument("--spin-wait-wall-s", type=float, default=0.0, metavar="S",
                    help="poll for the next frame S wall seconds before sleeping (0: sleep at once; for a lockstep "
                         "vehicle on another CPU only)")

@@ -23,6 +23,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
 from vehicle_interface.vehicle import load_vehicle
 
 from .config import ConfigError, WindConfig, load_plant_config
@@ -74,34 +75,36 @@ def _port(text: str) -> int:
 
 def run_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="sitl-plant",
+        prog="sitl-plant", formatter_class=HelpFormatter, epilog=RELATIVE_PATHS,
         description="Simulated quadrotor (the paper's model under Dryden wind) speaking MAVLink 2 over UDP. "
                     "Subcommand: 'sitl-plant wind --help' samples the Dryden model to CSV.")
     p.add_argument("--config", help="plant YAML (default: the packaged plant.yaml)")
-    p.add_argument("--seed", type=int, help="RNG seed (wind and IMU noise)")
-    p.add_argument("--wind", choices=("none", "light", "moderate", "severe"), help="turbulence preset")
-    p.add_argument("--coupling", choices=("force", "matched"), help="how the wind enters the model")
-    p.add_argument("--clock", choices=("lockstep", "realtime"), help="lockstep (default) or wall-clock paced")
+    p.add_argument("--seed", type=int, help="RNG seed (wind and IMU noise; default: the config's seed)")
+    p.add_argument("--wind", choices=("none", "light", "moderate", "severe"), help="turbulence preset (default: the config's wind)")
+    p.add_argument("--coupling", choices=("force", "matched"), help="how the wind enters the model (default: the config's)")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), help="lockstep or wall-clock paced (default: the config's clock.mode, lockstep)")
     p.add_argument("--start-ned", type=_triple, default=(0.0, 0.0, -2.0), metavar="N,E,D",
                    help="start position, local NED metres (default 0,0,-2: 2 m above home)")
     p.add_argument("--start-yaw-deg", type=_finite, default=0.0, metavar="Y", help="start heading (deg, NED)")
     p.add_argument("--duration-s", type=_positive, metavar="T",
                    help="stop after T simulated seconds (default: run until SIGINT/SIGTERM)")
-    p.add_argument("--listen-port", type=_port, metavar="P", help="the plant's UDP port")
-    p.add_argument("--controller-address", metavar="HOST:PORT", help="where telemetry frames go")
-    p.add_argument("--gcs-address", metavar="HOST:PORT|none", help="where the GCS streams go ('none': nowhere)")
+    p.add_argument("--listen-port", type=_port, metavar="P", help="the plant's UDP port (default: the config's mavlink.listen_port, 14560)")
+    p.add_argument("--controller-address", metavar="HOST:PORT", help="where telemetry frames go (default: the config's mavlink.controller_address)")
+    p.add_argument("--gcs-address", metavar="HOST:PORT|none", help="where the GCS streams go ('none': nowhere; default: the config's mavlink.gcs_address)")
     p.add_argument("--log-dir", metavar="DIR", help="log folder (default ./runs/plant-<UTC timestamp>)")
     p.add_argument("--give-up-after-wall-s", type=_positive, metavar="S",
-                   help="lockstep: exit 3 after S wall seconds without the controller's answer")
+                   help="lockstep: exit 3 after S wall seconds without the controller's answer (default: the config's "
+                        "clock.give_up_after_wall_s)")
     p.add_argument("--spin-wait-wall-s", type=_finite, metavar="S",
                    help="lockstep: poll for the controller's answer S wall seconds before sleeping (0: sleep at "
-                        "once; only worth it when the controller has a CPU of its own)")
+                        "once; only worth it when the controller has a CPU of its own; default: the config's "
+                        "clock.spin_wait_wall_s)")
     return p
 
 
 def wind_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
-        prog="sitl-plant wind",
+        prog="sitl-plant wind", formatter_class=HelpFormatter, epilog=RELATIVE_PATHS,
         description="Sample the MIL-F-8785C low-altitude Dryden gust (frozen field, distance V*dt per step) and "
                     "the linear-drag force F = drag * gust (WindConfig's default drag) to CSV, in the gust "
                     "axes u, v, w. Columns: time_s,gust_u_m_s,gust_v_m_s,gust_w_m_s,force_x_n,force_y_n,force_z_n.")

@@ -81,10 +81,11 @@ def test_lockstep_is_deterministic(short_hover, tmp_path):
     CPUs polling: auto on a machine with two CPUs)."""
     a = fly_two_process(str(short_hover), "SF-DOBC", "lockstep", "moderate", None, 7, str(tmp_path / "a"),
                         lockstep_wait="block")
-    b = fly_two_process(str(short_hover), "SF-DOBC", "lockstep", "moderate", None, 7, str(tmp_path / "b"))
+    two_cpus = len(os.sched_getaffinity(0)) >= 2      # spin asked for: auto blocks when the CPUs are busy
+    b = fly_two_process(str(short_hover), "SF-DOBC", "lockstep", "moderate", None, 7, str(tmp_path / "b"),
+                        lockstep_wait="spin" if two_cpus else "auto")
     assert Path(a["logs"]["groundtruth"]).read_bytes() == Path(b["logs"]["groundtruth"]).read_bytes()
     assert a["placement"]["wait"] == "block" and a["placement"]["spin_wait_s"] == 0.0
-    two_cpus = len(os.sched_getaffinity(0)) >= 2
     assert b["placement"]["wait"] == ("spin" if two_cpus else "block")
     if two_cpus:
         assert b["placement"]["controller_cpu"] != b["placement"]["plant_cpu"]
@@ -111,7 +112,7 @@ def test_the_launchers_poll_stays_within_a_plant_files_resend(short_hover, tmp_p
 
 
 def test_placement_never_polls_on_a_shared_cpu():
-    assert placement("lockstep", "auto", {4, 2}) == Placement("spin", 2, 4, SPIN_WAIT_S)
+    assert placement("lockstep", "auto", {4, 2}, load=0.0) == Placement("spin", 2, 4, SPIN_WAIT_S)
     assert placement("lockstep", "auto", {3}) == Placement("block", 3, 3, 0.0)
     assert placement("lockstep", "block", {0, 1}) == Placement("block", 0, 0, 0.0)
     assert placement("realtime", "auto", {0, 1}) == Placement("free", None, None, 0.0)

@@ -254,3 +254,21 @@ def test_logs_round_trip_exactly(mission_file, configs, tmp_path):
         assert np.array_equal(ctrl[f"{ch}_theta_norm"], flight.monitor[ch])
     assert np.array_equal(ctrl["time_s"], flight.log["time_s"][:-1])
     assert load_mission(d / "mission.yaml").waypoints == plan.waypoints
+
+
+def _fake_result(seed, iae):
+    ctrls = list(iae)
+    return {"tag": "", "role": "seed", "seed": seed, "iae": iae, "weights": {}, "held": dict.fromkeys(ctrls, 0),
+            "guarded": dict.fromkeys(ctrls, 0), "wind_mismatch_m_s": 0.0}
+
+
+def test_one_seed_prints_no_nan():
+    from mission.compare import analyze, format_text
+    a = analyze([_fake_result(3, {"SF": {"x": 1.0, "y": 2.0}, "SF-DOBC": {"x": 0.5, "y": 1.0}})])
+    text = format_text(a)
+    body = text.split("\n", 1)[1]          # the header's config fields are absent in this hand-made analysis
+    assert "nan" not in body and "n/a (1 seed)" in body
+    assert "seeds 3 (1)" in text and "-100.0" in body        # the one paired reduction is still shown
+    two = format_text(analyze([_fake_result(3, {"SF": {"x": 1.0}, "SF-DOBC": {"x": 0.5}}),
+                               _fake_result(4, {"SF": {"x": 2.0}, "SF-DOBC": {"x": 0.5}})]))
+    assert "n/a" not in two and "[" in two
