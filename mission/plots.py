@@ -10,8 +10,13 @@ or the controller's summary.json); without one the reference is left out. Files 
                        per distinct wind realisation among the logs
     trajectory_3d.png  3-D path with the reference (Figs. 6, 8, 9)
     position.png       x, y, z in metres vs time with the reference (Fig. 7)
-    heading.png        psi in radians vs time with the reference
+    heading.png        psi in radians vs time with the reference (only when the mission commands a heading
+                       change, or no mission is known; the axis spans at least HEADING_MIN_SPAN_RAD)
+    inputs.png         thrust (N) and torques (N m, body FRD) the plant applied, saturated steps shaded
+    observer.png       the observer's d_hat per axis x, y, z against the true disturbance seen the way the
+                       observer sees it (only when a controller log carries d_hat: the controller process's)
     weights.png        SF-iDOBC ||Theta|| per channel vs time (only when a log carries weight norms)
+Legends sit outside the axes (right of the panels), never over the data.
 Everything is drawn in the paper's frame (x north, y west, z up; psi counter-clockwise), the frame the
 missions are written in. matplotlib is an optional extra (pip install 'sfidobc-sitl[plot]'); it is imported
 inside the functions, figures are matplotlib.figure.Figure objects rendered by the Agg canvas (no pyplot,
@@ -19,21 +24,26 @@ no display needed).
 """
 from __future__ import annotations
 
+import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.controllers import CHANNELS
 from offboard_ctrl.mission_files import resolve_mission
 from offboard_ctrl.waypoints import MissionError, MissionPlan
+from sitl_plant.config import load_plant_config
 
 from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
+from vehicle_interface.vehicle import load_vehicle
 
 from .logs import LogError, read_controller, read_groundtruth, read_meta, read_mission, theta_norms
 
 AXIS_UNITS = {"x": "m", "y": "m", "z": "m", "psi": "rad"}
+HEADING_MIN_SPAN_RAD = 0.2      # a heading axis never zooms below this: float noise must not read as oscillation
 
 
 class PlotError(RuntimeError):
@@ -84,11 +94,79 @@ class FlightData:
     def wind_zup(self):
         return self.log["wind_force_n_n"], -self.log["wind_force_e_n"], -self.log["wind_force_d_n"]
 
+    def has_d_hat(self) -> bool:
+        return bool(self.controller) and all(f"{a}_d_hat" in self.controller for a in "xyz")
+
+
+def _plant_coupling(directory) -> str | None:
+    """The coupling a plant process recorded in its summary.json (a `fly` run folder), or None."""
+    d = Path(directory)
+    for p in [d / "summary.json"] + sorted(d.glob("*/summary.json")):
+        try:
+            data = json.loads(p.read_text()) if p.is_file() else {}
+        except (json.JSONDecodeError, OSError):
+            continue
+        run = data.get("run") if isinstance(data, dict) else None
+        if isinstance(run, dict) and "coupling" in run:
+            return run["coupling"]
+    return None
+
 
 def load_flight(directory, label: str | None = None) -> FlightData:
     meta = read_meta(directory)
+    if "coupling" not in meta:
+        coupling = _plant_coupling(directory)
+        meta = {**meta, "coupling": coupling} if coupling else meta
     return FlightData(label or meta.get("controller") or Path(directory).name, read_groundtruth(directory),
                       read_controller(directory), read_mission(directory), meta)
+
+
+def commands_heading_change(plan: MissionPlan) -> bool:
+    """True when the mission's start and waypoint headings are not all the same."""
+    return len({plan.start_yaw_rad} | {w.yaw_rad for w in plan.waypoints}) > 1
+
+
+def _legend_outside(fig, ax, **kw):
+    """One legend for the figure, right of the panels (constrained layout makes room): never over the data."""
+    handles, labels = ax.get_legend_handles_labels()
+    if not handles:
+        return None
+    return fig.legend(handles, labels, loc="outside right center", fontsize=8, **kw)
+
+
+def _lag(u, t, time_constant_s: float, y0: float | None = 0.0):
+    """u through 1/(tau s + 1), discretised exactly for a zero-order hold on the log's time grid, started at y0
+    (None: at u[0], as if u had always been u[0])."""
+    y = np.empty_like(u)
+    y[0] = u[0] if y0 is None else y0
+    a = 1.0 - np.exp(-np.diff(t) / time_constant_s)
+    for k in range(1, len(u)):
+        y[k] = y[k - 1] + a[k - 1] * (u[k] - y[k - 1])
+    return y
+
+
+def observed_disturbance(flight: FlightData, observer, mass_kg: float, leak_rad_s: float) -> tuple:
+    """(d per axis x, y, z as the observer sees it, a label) from the ground truth's wind force F (z-up).
+
+    The observer estimates the matched-equivalent disturbance d of q^(4) = v + d (README "How w is built"):
+    matched coupling d = F/m, its z high-passed by the plant's thrust leak s^2/(s + leak_rad_s)^2 (README,
+    "Matched coupling is realised through the inputs"); force coupling F/m enters the acceleration, so
+    d = (F/m)" (second derivative),
+    seen through the jerk row's dirty-derivative lag 1/(tau s + 1). Either way d_hat follows d through
+    L_d / (s + L_d) (the observer's error dynamics), so the true d is passed through the same lags, started
+    where the flight starts them: the observer at d_hat = 0, the plant's leak at rest."""
+    t = np.asarray(flight.t, float)
+    f_m = [np.asarray(c, float) / mass_kg for c in flight.wind_zup()]
+    inv_ld = 1.0 / observer.l_d_xyz
+    if flight.meta.get("coupling") == "matched":
+        for _ in range(2):                     # s/(s + a) = 1 - a/(s + a), twice
+            f_m[2] = f_m[2] - _lag(f_m[2], t, 1.0 / leak_rad_s)
+        return [_lag(a, t, inv_ld) for a in f_m], "F/m (z: the thrust leak's high-pass) through L_d/(s+L_d)"
+    out = []
+    for a in f_m:
+        y = _lag(a, t, observer.jerk_filter_time_constant_s, None)
+        out.append(_lag(np.gradient(np.gradient(y, t), t), t, inv_ld))
+    return out, "d2(F/m)/dt2 through the jerk filter and L_d/(s+L_d)"
 
 
 def default_labels(dirs) -> list:
@@ -140,7 +218,7 @@ def figure_wind(flights):
         ax.grid(True, alpha=0.3)
     axs[-1].set_xlabel("time (s)")
     if len(shown) > 1 or len(flights) > 1:
-        axs[0].legend(fontsize=8, loc="upper right")
+        _legend_outside(fig, axs[0])
     fig.suptitle(_title(flights, "Wind disturbance force (z-up frame)"))
     return fig
 
@@ -161,7 +239,7 @@ def figure_position(flights, plan: MissionPlan | None):
         ax.set_ylabel(f"{a} (m)")
         ax.grid(True, alpha=0.3)
     axs[-1].set_xlabel("time (s)")
-    axs[0].legend(fontsize=8, loc="best")
+    _legend_outside(fig, axs[0])
     fig.suptitle(_title(flights, "Position (x north, y west, z up)"))
     return fig
 
@@ -178,7 +256,12 @@ def figure_heading(flights, plan: MissionPlan | None):
     ax.set_xlabel("time (s)")
     ax.set_ylabel("psi (rad)")
     ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    ax.ticklabel_format(axis="y", useOffset=False)
+    lo, hi = ax.get_ylim()
+    if hi - lo < HEADING_MIN_SPAN_RAD:          # a still heading: show it still, not its float noise
+        mid = 0.5 * (lo + hi)
+        ax.set_ylim(mid - HEADING_MIN_SPAN_RAD / 2, mid + HEADING_MIN_SPAN_RAD / 2)
+    _legend_outside(fig, ax)
     fig.suptitle(_title(flights, "Heading psi (counter-clockwise from north)"))
     return fig
 
@@ -196,7 +279,7 @@ def figure_trajectory_3d(flights, plan: MissionPlan | None):
     ax.set_xlabel("x north (m)")
     ax.set_ylabel("y west (m)")
     ax.set_zlabel("z up (m)")
-    ax.legend(fontsize=8, loc="upper left")
+    _legend_outside(fig, ax)
     ax.set_title(_title(flights, "Trajectory"), fontsize=10)
     return fig
 
@@ -217,8 +300,74 @@ def figure_weights(flights):
         ax.set_ylabel(f"||Theta_{ch}|| ({'rad/s^2' if ch == 'psi' else 'm/s^4'})")   # v_nn = Theta^T S, S unitless
         ax.grid(True, alpha=0.3)
     axs[-1].set_xlabel("time (s)")
-    axs[0].legend(fontsize=8, loc="best")
+    _legend_outside(fig, axs[0])
     fig.suptitle(_title(flights, "SF-iDOBC RBF weight norms per channel"))
+    return fig
+
+
+def figure_observer(flights):
+    """d_hat per axis x, y, z (m/s^4) against the true disturbance as the observer sees it (or None without
+    d_hat in any controller log). The yaw channel has no disturbance and is left out."""
+    flights = [f for f in flights if f.has_d_hat()]
+    if not flights:
+        return None
+    observer, mass_kg = load_controller_config().observer, load_vehicle().mass_kg
+    leak_rad_s = load_plant_config().wind.matched_thrust_leak_rad_s
+    fig = _figure(figsize=(9, 7), layout="constrained")
+    axs = fig.subplots(3, 1, sharex=True)
+    labels = set()
+    for f in flights:
+        truth, what = observed_disturbance(f, observer, mass_kg, leak_rad_s)
+        labels.add(what)
+        for ax, a, d in zip(axs, "xyz", truth):
+            line, = ax.plot(f.t, d, lw=0.9, ls="--", label=f"{f.label}: true d ({f.meta.get('coupling', '?')})")
+            ax.plot(f.controller["time_s"], f.controller[f"{a}_d_hat"], lw=0.9, color=line.get_color(),
+                    alpha=0.8, label=f"{f.label}: d_hat")
+    for ax, a in zip(axs, "xyz"):
+        ax.set_ylabel(f"d_{a} (m/s^4)")
+        ax.grid(True, alpha=0.3)
+    axs[-1].set_xlabel("time (s); true d = " + "; ".join(sorted(labels)) + f", m = {mass_kg:g} kg, "
+                       f"L_d = {observer.l_d_xyz:g}")
+    _legend_outside(fig, axs[0])
+    fig.suptitle(_title(flights, "Observer estimate d_hat against the true matched-equivalent disturbance"))
+    return fig
+
+
+def _spans(mask):
+    """(start, stop) index pairs of the runs of True in mask (stop exclusive)."""
+    m = np.concatenate(([False], np.asarray(mask, bool), [False])).astype(int)
+    edges = np.flatnonzero(np.diff(m))
+    return list(zip(edges[::2], edges[1::2]))
+
+
+def figure_inputs(flights):
+    """Thrust (N) and torques (N m, body FRD) the plant applied, with the steps it saturated shaded."""
+    vehicle = load_vehicle()
+    names = (("thrust_n", "thrust (N)", vehicle.max_thrust_n),
+             ("torque_roll_nm", "roll torque (N m)", vehicle.max_torque_nm.roll),
+             ("torque_pitch_nm", "pitch torque (N m)", vehicle.max_torque_nm.pitch),
+             ("torque_yaw_nm", "yaw torque (N m)", vehicle.max_torque_nm.yaw))
+    fig = _figure(figsize=(9, 8), layout="constrained")
+    axs = fig.subplots(4, 1, sharex=True)
+    first_span = True
+    for f in flights:
+        t = np.asarray(f.t, float)
+        for ax, (col, _, _) in zip(axs, names):
+            ax.plot(t, f.log[col], lw=0.9, label=f.label)
+        for i, j in _spans(np.asarray(f.log["saturated"], float) != 0.0):
+            for ax in axs:
+                ax.axvspan(t[i], t[min(j, len(t) - 1)], color="tab:red", alpha=0.15, lw=0,
+                           label="saturated (clipped)" if first_span and ax is axs[0] else None)
+            first_span = False
+    for ax, (_, label, limit) in zip(axs, names):
+        ax.set_ylabel(label, fontsize=9)
+        ax.axhline(limit, color="0.4", ls=":", lw=0.8, label="limit (vehicle file)" if ax is axs[0] else None)
+        if ax is not axs[0]:
+            ax.axhline(-limit, color="0.4", ls=":", lw=0.8)
+        ax.grid(True, alpha=0.3)
+    axs[-1].set_xlabel("time (s); shaded: steps the plant flagged saturated")
+    _legend_outside(fig, axs[0])
+    fig.suptitle(_title(flights, "Control inputs applied by the plant (torques body FRD)"))
     return fig
 
 
@@ -231,14 +380,16 @@ def figure_boxplot(analysis: dict, title: str | None = None):
         data = [np.asarray(analysis["iae"][c][a]["per_seed"], float) for c in ctrls]
         ax.boxplot(data, showmeans=True)
         ax.set_xticks(range(1, len(ctrls) + 1), ctrls, rotation=20, fontsize=8)
+        ax.ticklabel_format(axis="y", useOffset=False)
         floor = analysis.get("no_wind_floor", {}).get(a)
-        if floor is not None:
-            ax.axhline(floor, color="0.5", ls=":", lw=1.0, label="no-wind floor (SF)")
-            if ax is panels[0]:
-                ax.legend(fontsize=7, loc="best")
+        if floor is not None:       # at its value: wind can lower an IAE below it (a push along the step)
+            ax.axhline(floor, color="0.3", ls=":", lw=1.2, label="no-wind floor: SF without wind")
+            ax.annotate(f"{floor:.4g}", (1.0, floor), xycoords=("axes fraction", "data"), xytext=(2, 0),
+                        textcoords="offset points", fontsize=7, va="center", color="0.3")
         ax.set_title(a)
         ax.set_ylabel(f"IAE {a} ({AXIS_UNITS[a]} s)")
         ax.grid(True, axis="y", alpha=0.3)
+    _legend_outside(fig, panels[0])
     fig.supxlabel("box: quartiles and median; triangle: mean; whiskers: 1.5 x IQR; circles: outliers", fontsize=8)
     cfg = analysis.get("config", {})
     n = len(analysis.get("seeds", []))
@@ -267,11 +418,13 @@ def plot_flights(dirs, out_dir, labels=None, mission: MissionPlan | None = None,
     out = Path(out_dir)
     written = [save(figure_wind(flights), out / f"{prefix}wind.png", dpi),
                save(figure_trajectory_3d(flights, plan), out / f"{prefix}trajectory_3d.png", dpi),
-               save(figure_position(flights, plan), out / f"{prefix}position.png", dpi),
-               save(figure_heading(flights, plan), out / f"{prefix}heading.png", dpi)]
-    wf = figure_weights(flights)
-    if wf is not None:
-        written.append(save(wf, out / f"{prefix}weights.png", dpi))
+               save(figure_position(flights, plan), out / f"{prefix}position.png", dpi)]
+    if plan is None or commands_heading_change(plan):
+        written.append(save(figure_heading(flights, plan), out / f"{prefix}heading.png", dpi))
+    written.append(save(figure_inputs(flights), out / f"{prefix}inputs.png", dpi))
+    for name, fig in (("observer", figure_observer(flights)), ("weights", figure_weights(flights))):
+        if fig is not None:
+            written.append(save(fig, out / f"{prefix}{name}.png", dpi))
     return written
 
 
