@@ -6,6 +6,7 @@ module holds what is the paper's: its experiments, its published numbers and the
 from __future__ import annotations
 
 import argparse
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -120,7 +121,9 @@ def format_tables(analyses: dict, header: str) -> str:
         lines += ["", f"{title}  (IAE, mean +- std over seeds)", f"{'Controller':<26}" +
                   "".join(f"{a:>18}" for a in axes)]
         for kind, s in summary[exp].items():
-            lines.append(f"{kind:<26}" + "".join(f"{s['iae_mean'][a]:>10.3f} +-{s['iae_std'][a]:>6.3f}" for a in axes))
+            lines.append(f"{kind:<26}" + "".join(f"{s['iae_mean'][a]:>10.3f} +-{s['iae_std'][a]:>6.3f}"
+                                                 if math.isfinite(s['iae_std'][a]) else
+                                                 f"{s['iae_mean'][a]:>10.3f} (1 seed)" for a in axes))
         if ControllerKind.SF_DOBC in summary[exp] and ControllerKind.SF_IDOBC in summary[exp]:
             d, i = summary[exp]["SF-DOBC"]["iae_mean"], summary[exp]["SF-iDOBC"]["iae_mean"]
             lines.append(f"{'Reduction iDOBC/DOBC (%)':<26}" + "".join(f"{reduction_pct(d[a], i[a]):>18.1f}" for a in axes))

@@ -272,3 +272,21 @@ def test_one_seed_prints_no_nan():
     two = format_text(analyze([_fake_result(3, {"SF": {"x": 1.0}, "SF-DOBC": {"x": 0.5}}),
                                _fake_result(4, {"SF": {"x": 2.0}, "SF-DOBC": {"x": 0.5}})]))
     assert "n/a" not in two and "[" in two
+
+
+def test_repro_prints_the_seeds_asked_not_the_floors(monkeypatch, capsys):
+    import mission.cli as mcli
+    from mission.compare import analyze
+
+    def fake_run_repro(plans, seeds, *args, **kwargs):
+        iae = {c: {ax: 1.0 + i for ax in ("x", "y", "z", "psi")} for i, c in enumerate(ControllerKind)}
+        floor = {"tag": "", "role": "floor", "seed": 0, "iae": {"SF": dict.fromkeys(("x", "y", "z", "psi"), 0.0)}}
+        return {exp: analyze([_fake_result(s, iae) for s in seeds] + [floor]) for exp in plans}
+
+    monkeypatch.setattr(mcli, "run_repro", fake_run_repro)
+    assert main(["repro", "--experiment", "hover", "--seeds", "1-2"]) == 0
+    out = capsys.readouterr().out
+    assert "seeds 1-2 (2)" in out and "seed 0" not in out
+    assert main(["repro", "--experiment", "hover", "--seeds", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "seeds 5 (1)" in out and "nan" not in out.split("\n", 1)[1]
