@@ -155,22 +155,26 @@ def theta_norms(controller_log: dict | None) -> dict:
 
 
 def read_meta(directory) -> dict:
-    """flight.json; without one, 'controller' and 'mission' from a controller process's summary.json."""
+    """flight.json; without one, 'controller' and 'mission' from a controller process's summary.json and
+    'coupling' from a plant process's (its 'run' section)."""
     path = find_log_file(directory, META)
     if path is not None:
         try:
             return json.loads(path.read_text())
         except json.JSONDecodeError as exc:
             raise LogError(f"{path}: not JSON: {exc}") from None
-    d = Path(directory)
+    d, meta = Path(directory), {}
     for p in [d / "summary.json"] + sorted(d.glob("*/summary.json")):
         try:
             data = json.loads(p.read_text()) if p.is_file() else {}
         except (json.JSONDecodeError, OSError):
             continue
-        if isinstance(data, dict) and "controller" in data:
-            return {k: data[k] for k in ("controller", "mission") if k in data}
-    return {}
+        if isinstance(data, dict) and "controller" in data and "controller" not in meta:
+            meta.update({k: data[k] for k in ("controller", "mission") if k in data})
+        run = data.get("run") if isinstance(data, dict) else None
+        if isinstance(run, dict) and "coupling" in run and "coupling" not in meta:
+            meta["coupling"] = run["coupling"]
+    return meta
 
 
 def read_mission(directory) -> MissionPlan | None:

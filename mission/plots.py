@@ -24,7 +24,6 @@ no display needed).
 """
 from __future__ import annotations
 
-import json
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -98,25 +97,8 @@ class FlightData:
         return bool(self.controller) and all(f"{a}_d_hat" in self.controller for a in "xyz")
 
 
-def _plant_coupling(directory) -> str | None:
-    """The coupling a plant process recorded in its summary.json (a `fly` run folder), or None."""
-    d = Path(directory)
-    for p in [d / "summary.json"] + sorted(d.glob("*/summary.json")):
-        try:
-            data = json.loads(p.read_text()) if p.is_file() else {}
-        except (json.JSONDecodeError, OSError):
-            continue
-        run = data.get("run") if isinstance(data, dict) else None
-        if isinstance(run, dict) and "coupling" in run:
-            return run["coupling"]
-    return None
-
-
 def load_flight(directory, label: str | None = None) -> FlightData:
     meta = read_meta(directory)
-    if "coupling" not in meta:
-        coupling = _plant_coupling(directory)
-        meta = {**meta, "coupling": coupling} if coupling else meta
     return FlightData(label or meta.get("controller") or Path(directory).name, read_groundtruth(directory),
                       read_controller(directory), read_mission(directory), meta)
 
