@@ -60,7 +60,8 @@ def cmd_repro(args) -> int:
 
 
 def build_parser():
-    p = argparse.ArgumentParser(prog="sitl-mission", description=__doc__, formatter_class=HelpFormatter, epilog=RELATIVE_PATHS)
+    p = argparse.ArgumentParser(prog="sitl-mission", description=__doc__, formatter_class=HelpFormatter,
+                                epilog=RELATIVE_PATHS)
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("repro", help="the paper's experiments in-process: SF, SF-DOBC, SF-iDOBC over seeds",
                        formatter_class=HelpFormatter, epilog=RELATIVE_PATHS)
@@ -69,7 +70,8 @@ def build_parser():
                    help="default: the plant config's (force)")
     r.add_argument("--wind", choices=("none", "light", "moderate", "severe"), default="light")
     r.add_argument("--seeds", type=ex.seeds_arg, default=list(range(1, 11)), help="e.g. 1-10 (default) or 1,4,9")
-    r.add_argument("--duration-s", type=float, default=None, help="hold the last waypoint until this time (default: the mission's own length)")
+    r.add_argument("--duration-s", type=float, default=None,
+                   help="hold the last waypoint until this time (default: the mission's own length)")
     r.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
     r.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     r.add_argument("--plant-config", default=None, help="plant YAML (default: the packaged one)")

@@ -545,10 +545,13 @@ def add_parser(sub):
     p.add_argument("--wind", choices=("none", "light", "moderate", "severe"), default="light")
     p.add_argument("--axes", type=_csv_list, default=None,
                    help="default: x,y,z plus psi when the mission commands a heading change")
-    p.add_argument("--duration-s", type=float, default=None, help="hold the last waypoint until this time (default: the mission's own length)")
+    p.add_argument("--duration-s", type=float, default=None,
+                   help="hold the last waypoint until this time (default: the mission's own length)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
-    p.add_argument("--boxplot", default=None, metavar="FILE.png", help="box plot of IAE per controller and axis (default: none)")
-    p.add_argument("--log-dir", default=None, help="write <dir>/<controller>/seed-<n>/groundtruth.csv etc. (default: no logs)")
+    p.add_argument("--boxplot", default=None, metavar="FILE.png",
+                   help="box plot of IAE per controller and axis (default: none)")
+    p.add_argument("--log-dir", default=None,
+                   help="write <dir>/<controller>/seed-<n>/groundtruth.csv etc. (default: no logs)")
     p.add_argument("--log-seeds", type=ex.seeds_arg, default=None, help="with --log-dir: only these seeds (default all)")
     add_common_run_options(p)
     p.set_defaults(func=cmd_compare)

@@ -168,8 +168,8 @@ def placement(clock: str, wait: str = "auto", cpus=None, load: float | None = No
       and each process keeps its caches. Costs two busy CPUs for the flight.
     - "block" (auto with one CPU, or with fewer than SPIN_MIN_IDLE_CPUS idle: `load`, CPUs' worth of other
       work, measured by busy_cpus() unless given): both on one CPU, sleeping in select(); each hand-over a
-      context switch. Never spin on a shared CPU: the poller would hold the CPU its peer needs. Two lockstep flights at once on the
-      same CPUs share them too: fly them with "block" (or one after the other).
+      context switch. Never spin on a shared CPU: the poller would hold the CPU its peer needs. Two lockstep
+      flights at once on the same CPUs share them too: fly them with "block" (or one after the other).
     realtime: no pinning, no polling (frames are paced by the wall clock)."""
     if wait not in ("auto", "spin", "block"):
         raise ValueError(f"wait must be auto, spin or block, got {wait!r}")
@@ -350,10 +350,13 @@ def register(sub):
                    help="how the wind enters the model (default: the plant config's, force)")
     f.add_argument("--seed", type=int, default=1)
     f.add_argument("--json", action="store_true", help="print the IAE as one JSON object")
-    f.add_argument("--log-dir", default=None, help="run folder, relative to the current folder (default ./runs/fly-<time>-<mission>-...)")
+    f.add_argument("--log-dir", default=None,
+                   help="run folder, relative to the current folder (default ./runs/fly-<time>-<mission>-...)")
     f.add_argument("--plant-config", default=None, help="plant YAML (default: the packaged one)")
     f.add_argument("--controller-config", default=None, help="controller YAML (default: the packaged one)")
-    f.add_argument("--timeout-s", type=float, default=None, help="wall-time limit for the whole flight (default: 120 s plus the mission's length, 3x it in realtime)")
+    f.add_argument("--timeout-s", type=float, default=None,
+                   help="wall-time limit for the whole flight (default: 120 s plus the mission's length, 3x it in "
+                        "realtime)")
     f.add_argument("--lockstep-wait", choices=("auto", "spin", "block"), default="auto",
                    help="lockstep: spin = plant and controller on two CPUs, polling for each other (auto with >= 2 "
                         "CPUs; two busy CPUs for the flight); block = both on one CPU, sleeping")

@@ -437,7 +437,8 @@ def add_parser(sub):
     p.add_argument("--seeds", type=ex.seeds_arg, default=list(range(1, 101)), help="default 1-100")
     p.add_argument("--out", default="docs/results.md", help="the Markdown report, relative to the current folder "
                    "(run it from the checkout to update the project's docs/results.md)")
-    p.add_argument("--figures", default="docs/figures", help="directory for the PNG files, relative to the current folder")
+    p.add_argument("--figures", default="docs/figures",
+                   help="directory for the PNG files, relative to the current folder")
     p.add_argument("--couplings", type=cmp._csv_list, default=["force", "matched"])
     p.add_argument("--fidelities", type=cmp._csv_list, default=None, help="default: every fidelity the plant has")
     p.add_argument("--experiments", type=cmp._csv_list, default=list(ex.EXPERIMENTS))

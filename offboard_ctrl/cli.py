@@ -38,12 +38,14 @@ class UsageError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, formatter_class=HelpFormatter, epilog=RELATIVE_PATHS, description="Offboard feedback-linearizing quadrotor controller "
+    p = argparse.ArgumentParser(prog=PROG, formatter_class=HelpFormatter, epilog=RELATIVE_PATHS,
+                                description="Offboard feedback-linearizing quadrotor controller "
                                 "(SF / SF-DOBC / SF-iDOBC) for a MAVLink vehicle over UDP.")
     p.add_argument("--config", help="controller YAML (default: the packaged controller.yaml)")
     p.add_argument("--mission", required=True, help="mission file (YAML or QGC WPL 110) or a packaged mission: "
                    "hover, square, square.waypoints")
-    p.add_argument("--controller", choices=ControllerKind.names(), help="override the config's controller (default: the config's controller)")
+    p.add_argument("--controller", choices=ControllerKind.names(),
+                   help="override the config's controller (default: the config's controller)")
     p.add_argument("--centres", help="RBF centres YAML (keys x, y, z, psi: {centres, widths}); SF-iDOBC needs "
                    "it (default: none)")
     p.add_argument("--listen-port", type=int, default=14540, help="UDP port to receive telemetry on")

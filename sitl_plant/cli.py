@@ -80,17 +80,23 @@ def run_parser() -> argparse.ArgumentParser:
                     "Subcommand: 'sitl-plant wind --help' samples the Dryden model to CSV.")
     p.add_argument("--config", help="plant YAML (default: the packaged plant.yaml)")
     p.add_argument("--seed", type=int, help="RNG seed (wind and IMU noise; default: the config's seed)")
-    p.add_argument("--wind", choices=("none", "light", "moderate", "severe"), help="turbulence preset (default: the config's wind)")
-    p.add_argument("--coupling", choices=("force", "matched"), help="how the wind enters the model (default: the config's)")
-    p.add_argument("--clock", choices=("lockstep", "realtime"), help="lockstep or wall-clock paced (default: the config's clock.mode, lockstep)")
+    p.add_argument("--wind", choices=("none", "light", "moderate", "severe"),
+                   help="turbulence preset (default: the config's wind)")
+    p.add_argument("--coupling", choices=("force", "matched"),
+                   help="how the wind enters the model (default: the config's)")
+    p.add_argument("--clock", choices=("lockstep", "realtime"),
+                   help="lockstep or wall-clock paced (default: the config's clock.mode, lockstep)")
     p.add_argument("--start-ned", type=_triple, default=(0.0, 0.0, -2.0), metavar="N,E,D",
                    help="start position, local NED metres (default 0,0,-2: 2 m above home)")
     p.add_argument("--start-yaw-deg", type=_finite, default=0.0, metavar="Y", help="start heading (deg, NED)")
     p.add_argument("--duration-s", type=_positive, metavar="T",
                    help="stop after T simulated seconds (default: run until SIGINT/SIGTERM)")
-    p.add_argument("--listen-port", type=_port, metavar="P", help="the plant's UDP port (default: the config's mavlink.listen_port, 14560)")
-    p.add_argument("--controller-address", metavar="HOST:PORT", help="where telemetry frames go (default: the config's mavlink.controller_address)")
-    p.add_argument("--gcs-address", metavar="HOST:PORT|none", help="where the GCS streams go ('none': nowhere; default: the config's mavlink.gcs_address)")
+    p.add_argument("--listen-port", type=_port, metavar="P",
+                   help="the plant's UDP port (default: the config's mavlink.listen_port, 14560)")
+    p.add_argument("--controller-address", metavar="HOST:PORT",
+                   help="where telemetry frames go (default: the config's mavlink.controller_address)")
+    p.add_argument("--gcs-address", metavar="HOST:PORT|none",
+                   help="where the GCS streams go ('none': nowhere; default: the config's mavlink.gcs_address)")
     p.add_argument("--log-dir", metavar="DIR", help="log folder (default ./runs/plant-<UTC timestamp>)")
     p.add_argument("--give-up-after-wall-s", type=_positive, metavar="S",
                    help="lockstep: exit 3 after S wall seconds without the controller's answer (default: the config's "
