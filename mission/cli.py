@@ -58,6 +58,27 @@ def cmd_repro(args) -> int:
     return 0
 
 
+def cmd_export(args) -> int:
+    """Write a mission (packaged name or file) as QGC WPL 110."""
+    from offboard_ctrl.waypoints import format_qgc_wpl
+    home = None
+    if args.home is not None:
+        try:
+            home = tuple(float(v) for v in args.home.split(","))
+        except ValueError:
+            home = ()
+        if len(home) != 3:
+            raise MissionError(f"--home {args.home}: expected LAT,LON,ALT (degrees, degrees, metres AMSL)")
+    text = format_qgc_wpl(resolve_mission(args.mission), args.frame, home)
+    try:
+        with open(args.out, "w") as fh:
+            fh.write(text)
+    except OSError as exc:
+        raise MissionError(f"{args.out}: cannot write: {exc.strerror}") from None
+    print(f"wrote {os.path.abspath(args.out)}", file=sys.stderr)
+    return 0
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog="sitl-mission", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -73,6 +94,15 @@ def build_parser():
     r.add_argument("--plant-config", default=None, help="plant YAML (default: the packaged one)")
     r.add_argument("--controller-config", default=None, help="controller YAML (default: the packaged one)")
     r.set_defaults(func=cmd_repro)
+    e = sub.add_parser("export", help="write a mission as QGC WPL 110 (Mission Planner, QGroundControl)",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    e.add_argument("mission", metavar="MISSION", help="packaged mission name or file")
+    e.add_argument("--out", required=True, help="the .waypoints file to write (relative to the current folder)")
+    e.add_argument("--frame", choices=("local", "global"), default="local",
+                   help="local: frame 1, row 0 the start; global: row 0 home, waypoints in frame 3")
+    e.add_argument("--home", default=None, help="LAT,LON,ALT_AMSL of home for --frame global "
+                                                "(default: the mission's own, else the plant's default home)")
+    e.set_defaults(func=cmd_export)
     launcher.register(sub)
     from . import compare, plots, report    # compare, plot, report: their options live in those modules
     compare.add_parser(sub)

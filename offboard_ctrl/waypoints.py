@@ -5,8 +5,8 @@ reference for t in [t_i, t_i + hold_i) is waypoint i (the paper's "for t_i < t <
 of each control step). Positions are stored in the paper's z-up frame; files state their frame explicitly.
 
 YAML: name, frame (ned | zup), start {position_m, yaw_deg}, waypoints [{position_m, hold_s, yaw_deg}],
-acceptance_radius_m (for "waypoint reached" reports). QGC WPL 110: tab-separated, 12 columns; line 0 is the
-start, each NAV_WAYPOINT (16) in MAV_FRAME_LOCAL_NED (1) gives x, y, z (m), param1 hold (s), param4 yaw (deg).
+acceptance_radius_m (for "waypoint reached" reports). QGC WPL 110 (read by pymavlink.mavwp; `parse_qgc_wpl`
+states the rows), written back by `format_qgc_wpl`.
 """
 from __future__ import annotations
 
@@ -17,7 +17,8 @@ from functools import cached_property
 
 import yaml
 
-from vehicle_interface.frames import zup_from_ned
+from vehicle_interface.frames import ned_from_zup, zup_from_ned
+from vehicle_interface.geo import DEFAULT_HOME, FlatEarth
 
 
 class MissionError(ValueError):
@@ -38,6 +39,7 @@ class MissionPlan:
     start_yaw_rad: float
     waypoints: tuple
     acceptance_radius_m: float = 0.1
+    home_global: tuple | None = None     # (lat deg, lon deg, alt m AMSL) of a global QGC file's row 0, else None
 
     @property
     def duration_s(self) -> float:
@@ -123,34 +125,96 @@ def parse_yaml_mission(text: str, source: str) -> MissionPlan:
                        float(data.get("acceptance_radius_m", 0.1)))
 
 
-def parse_qgc_wpl(text: str, source: str) -> MissionPlan:
-    lines = [ln for ln in text.splitlines() if ln.strip()]
-    if not lines or not lines[0].startswith("QGC WPL 110"):
+_LOCAL_NED = 1
+_GLOBAL_ABSOLUTE = (0, 5)        # MAV_FRAME_GLOBAL, GLOBAL_INT: altitude AMSL
+_GLOBAL_RELATIVE = (3, 6)        # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT): altitude above home
+_NAV_WAYPOINT = 16
+
+
+def _qgc_items(text: str, source: str) -> list:
+    """The MISSION_ITEMs of a QGC WPL 110 text, read by pymavlink's mavwp one line at a time (errors name it)."""
+    from pymavlink import mavwp         # imports mavutil: only when a WPL file is read
+    lines = text.splitlines()
+    if not lines or lines[0].strip() != "QGC WPL 110":
         raise MissionError(f"{source}: first line must be 'QGC WPL 110'")
-    rows = []
-    for n, ln in enumerate(lines[1:], start=2):
-        cols = ln.split("\t")
-        if len(cols) != 12:
-            raise MissionError(f"{source}: line {n}: expected 12 tab-separated columns, got {len(cols)}")
+    loader = mavwp.MAVWPLoader()
+    for n, line in enumerate(lines[1:], start=2):
         try:
-            rows.append([int(cols[0]), int(cols[1]), int(cols[2]), int(cols[3])] + [float(c) for c in cols[4:11]]
-                        + [int(cols[11])])
+            loader._read_waypoints_v110([line])   # what MAVWPLoader.load(path) does per line, minus the open()
+        except mavwp.MAVWPError as exc:
+            raise MissionError(f"{source}: line {n}: expected 12 tab-separated columns ({exc})") from None
         except ValueError:
             raise MissionError(f"{source}: line {n}: not a number") from None
-    if len(rows) < 2:
+    return [loader.wp(i) for i in range(loader.count())]
+
+
+def _local_ned(item, geo, source: str, n: int) -> tuple:
+    """An item's position in local NED (m): frame 1 as it is, global frames around home (`geo`)."""
+    if item.frame == _LOCAL_NED:
+        return (item.x, item.y, item.z)
+    if item.frame in _GLOBAL_ABSOLUTE + _GLOBAL_RELATIVE:
+        if geo is None:
+            raise MissionError(f"{source}: line {n}: a global frame ({item.frame}) needs home in row 0 "
+                               "(frame 0, MAV_FRAME_GLOBAL)")
+        alt = item.z if item.frame in _GLOBAL_ABSOLUTE else geo.home_alt_m + item.z
+        return geo.ned_from_global(item.x, item.y, alt)
+    raise MissionError(f"{source}: line {n}: frame {item.frame} is not supported (1 MAV_FRAME_LOCAL_NED, "
+                       "0/5 GLOBAL, 3/6 GLOBAL_RELATIVE_ALT)")
+
+
+def parse_qgc_wpl(text: str, source: str) -> MissionPlan:
+    """QGC WPL 110 through pymavlink.mavwp. Row 0: home (frame 0 or 5, as Mission Planner and QGC write it:
+    the origin of local NED and the start, yaw param4) or the start pose in local NED (frame 1). Other rows:
+    NAV_WAYPOINT (16), param1 hold (s), param4 yaw (deg), in frame 1 or a global frame, converted around home
+    by vehicle_interface.geo."""
+    items = _qgc_items(text, source)
+    if len(items) < 2:
         raise MissionError(f"{source}: needs a start line and at least one waypoint")
-    for n, r in enumerate(rows, start=2):
-        if r[2] != 1:
-            raise MissionError(f"{source}: line {n}: only frame 1 (MAV_FRAME_LOCAL_NED) is supported, got {r[2]}")
-        if r[3] != 16:
-            raise MissionError(f"{source}: line {n}: only command 16 (MAV_CMD_NAV_WAYPOINT) is supported")
-    start = rows[0]
+    home = items[0]
+    geo = None
+    if home.frame in _GLOBAL_ABSOLUTE:
+        geo = FlatEarth(home.x, home.y, home.z)
+    elif home.frame != _LOCAL_NED:
+        raise MissionError(f"{source}: line 2: row 0 (home) must be in frame 0 (MAV_FRAME_GLOBAL, altitude AMSL) "
+                           f"or 1 (MAV_FRAME_LOCAL_NED), got {home.frame}")
     wps = []
-    for n, r in enumerate(rows[1:], start=3):
-        if r[4] <= 0:
-            raise MissionError(f"{source}: line {n}: param1 (hold time, s) must be positive")
-        wps.append(Waypoint(_ned_to_zup(r[8:11]), -math.radians(r[7]), r[4]))
-    return MissionPlan(source, _ned_to_zup(start[8:11]), -math.radians(start[7]), tuple(wps))
+    for n, item in enumerate(items[1:], start=3):
+        if item.command != _NAV_WAYPOINT:
+            raise MissionError(f"{source}: line {n}: only command 16 (MAV_CMD_NAV_WAYPOINT) is supported, "
+                               f"got {item.command}")
+        if item.param1 <= 0:
+            raise MissionError(f"{source}: line {n}: param1 (hold time, s) must be positive: the missions here "
+                               "are time-based, each waypoint the reference for its hold time")
+        wps.append(Waypoint(_ned_to_zup(_local_ned(item, geo, source, n)), -math.radians(item.param4), item.param1))
+    start = _ned_to_zup(_local_ned(home, None, source, 2)) if geo is None else (0.0, 0.0, 0.0)
+    home_global = None if geo is None else (home.x, home.y, home.z)
+    return MissionPlan(source, start, -math.radians(home.param4), tuple(wps), home_global=home_global)
+
+
+def format_qgc_wpl(plan: MissionPlan, frame: str = "local", home=None) -> str:
+    """`plan` as QGC WPL 110 text. local: row 0 the start pose, waypoints in frame 1. global: row 0 home
+    (frame 0: `home` (lat deg, lon deg, alt m AMSL), else the plan's own, else geo.DEFAULT_HOME), waypoints in
+    frame 3 (altitude above home); the start must be home then (a global file starts there)."""
+    def row(seq, current, frm, w_hold, yaw_rad, xyz):
+        cols = (seq, current, frm, _NAV_WAYPOINT, w_hold, 0.0, 0.0, -math.degrees(yaw_rad), *xyz, 1)
+        return "\t".join(repr(c + 0.0) if isinstance(c, float) else str(c) for c in cols)   # no "-0.0"
+    ned = [tuple(float(v) for v in ned_from_zup(w.pos_m)) for w in plan.waypoints]
+    if frame == "local":
+        rows = [row(0, 1, _LOCAL_NED, 0.0, plan.start_yaw_rad, tuple(float(v) for v in ned_from_zup(plan.start_pos_m)))]
+        rows += [row(i, 0, _LOCAL_NED, w.hold_s, w.yaw_rad, p) for i, (w, p) in enumerate(zip(plan.waypoints, ned), 1)]
+    elif frame == "global":
+        if any(abs(v) > 1e-9 for v in plan.start_pos_m):
+            raise MissionError(f"{plan.name}: starts at {tuple(ned_from_zup(plan.start_pos_m))} (NED), not at home: "
+                               "a global QGC file starts at home (row 0); export it with --frame local")
+        h = tuple(float(v) for v in (home or plan.home_global or DEFAULT_HOME))
+        geo = FlatEarth(*h)
+        rows = [row(0, 1, 0, 0.0, plan.start_yaw_rad, h)]
+        for i, (w, p) in enumerate(zip(plan.waypoints, ned), 1):
+            lat, lon, _ = geo.global_from_ned(*p)
+            rows.append(row(i, 0, 3, w.hold_s, w.yaw_rad, (lat, lon, -p[2])))
+    else:
+        raise MissionError(f"frame must be 'local' or 'global', got {frame!r}")
+    return "QGC WPL 110\n" + "\n".join(rows) + "\n"
 
 
 def parse_mission(text: str, source: str) -> MissionPlan:

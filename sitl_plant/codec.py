@@ -12,12 +12,12 @@ from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from vehicle_interface.geo import FlatEarth
 from vehicle_interface.mavlink2 import FastMessage, Mavlink2Decoder, fast_packing
 
 from .config import MavlinkConfig
 from .telemetry import TelemetryFields
 
-EARTH_RADIUS_M = 6378137.0      # WGS-84 equatorial radius: flat-earth offsets around home
 _NAN = float("nan")
 _COV_UNKNOWN = [_NAN] + [0.0] * 20
 
@@ -118,9 +118,7 @@ class PlantCodec:
         self._mav = mavlink.MAVLink(None, srcSystem=cfg.system_id, srcComponent=cfg.component_id)
         self._decoder = Mavlink2Decoder(mavlink.MAVLink(None, srcSystem=cfg.system_id, srcComponent=cfg.component_id),
                                         fast=(_ACT,))
-        self._lat0_rad = math.radians(cfg.home_lat_deg)
-        self._deg_per_m_lat = math.degrees(1.0 / EARTH_RADIUS_M)
-        self._deg_per_m_lon = math.degrees(1.0 / (EARTH_RADIUS_M * max(math.cos(self._lat0_rad), 1e-9)))
+        self._geo = FlatEarth(cfg.home_lat_deg, cfg.home_lon_deg, cfg.home_alt_m)
         self.params = dict(params or {})        # name -> float (read-only)
         # Pre-created messages: per frame only their fields change.
         self._imu = mavlink.MAVLink_highres_imu_message(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
@@ -216,17 +214,14 @@ class PlantCodec:
         return self._pack(m)
 
     def global_position_int(self, f: TelemetryFields) -> bytes:
-        """Flat-earth: lat/lon = home + NED offset / earth radius; alt (AMSL) = home_alt_m - d."""
-        cfg = self.cfg
-        n, e, d = f.pos_ned_m
+        """Flat-earth around home (vehicle_interface.geo); relative_alt = -d."""
+        d = f.pos_ned_m[2]
+        lat, lon, alt = self._geo.global_from_ned(*f.pos_ned_m)
         m = self._gpos
         m.time_boot_ms = (f.time_usec // 1000) & 0xFFFFFFFF
-        m.lat = _scaled_int(cfg.home_lat_deg + n * self._deg_per_m_lat, 1e7, -900000000, 900000000)
-        lon = cfg.home_lon_deg + e * self._deg_per_m_lon
-        if math.isfinite(lon):
-            lon = (lon + 180.0) % 360.0 - 180.0
+        m.lat = _scaled_int(lat, 1e7, -900000000, 900000000)
         m.lon = _scaled_int(lon, 1e7, -1800000000, 1800000000)
-        m.alt = _scaled_int(cfg.home_alt_m - d, 1000.0, -2**31, 2**31 - 1)
+        m.alt = _scaled_int(alt, 1000.0, -2**31, 2**31 - 1)
         m.relative_alt = _scaled_int(-d, 1000.0, -2**31, 2**31 - 1)
         vn, ve, vd = f.vel_ned_m_s
         m.vx = _scaled_int(vn, 100.0, -32768, 32767)

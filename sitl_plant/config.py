@@ -10,6 +10,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Literal
 
+from vehicle_interface.geo import DEFAULT_HOME
 from vehicle_interface.vehicle import packaged_vehicle_path
 from vehicle_interface.yamlconfig import ConfigError, build, load_yaml, resolve_named_file
 
@@ -64,9 +65,9 @@ class MavlinkConfig:
     listen_port: int = 14560            # the plant's own UDP port (setpoints and commands arrive here)
     controller_address: str = "127.0.0.1:14540"
     gcs_address: str = "127.0.0.1:14550"
-    home_lat_deg: float = 47.397742     # PX4 SITL's default home
-    home_lon_deg: float = 8.545594
-    home_alt_m: float = 488.0
+    home_lat_deg: float = DEFAULT_HOME[0]     # PX4 SITL's default home (vehicle_interface.geo)
+    home_lon_deg: float = DEFAULT_HOME[1]
+    home_alt_m: float = DEFAULT_HOME[2]
     heartbeat_rate_hz: float = 1.0
     attitude_rate_hz: float = 50.0
     position_rate_hz: float = 50.0

@@ -48,7 +48,7 @@ def test_ned_frame_flips_y_z_and_yaw():
     ("frame: zup\nstart: {position_m: [0,0,0]}\nwaypoints: [{position_m: [0,0,0]}]", "waypoints\\[0\\].hold_s"),
     ("frame: zup\nstart: {position_m: [0,0,0]}\nwaypoints: [{position_m: [0,0,0], hold_s: 1, speed: 2}]",
      "unknown key 'waypoints\\[0\\].speed'"),
-    ("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t1\t2\t3\t1\n1\t0\t0\t16\t1\t0\t0\t0\t1\t2\t3\t1\n", "frame 1"),
+    ("QGC WPL 110\n0\t1\t0\t16\t0\t0\t0\t0\t1\t2\t3\t1\n1\t0\t2\t16\t1\t0\t0\t0\t1\t2\t3\t1\n", "frame 2 is not"),
     ("QGC WPL 110\n0\t1\t1\t16\t0\n", "12 tab-separated"),
     ("QGC WPL 100\n", "first line"),
 ])

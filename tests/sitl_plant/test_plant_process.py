@@ -19,6 +19,7 @@ from sitl_plant.plant import PlantSim
 from sitl_plant.process import start_state
 from sitl_plant.telemetry import TelemetryFields, fields_from_sensors
 from vehicle_interface.actuators import ActuatorSetpoint
+from vehicle_interface.geo import EARTH_RADIUS_M
 from vehicle_interface.transport import parse_address
 from vehicle_interface.vehicle import load_vehicle
 
@@ -474,7 +475,7 @@ def test_codec_global_position_is_flat_earth_around_home():
                         (0.0, 0.0, -math.pi / 2))
     m = mavlink.MAVLink(None, 2, 1).parse_buffer(codec.global_position_int(f))[0]
     dlat_deg = (m.lat - round(CFG.mavlink.home_lat_deg * 1e7)) * 1e-7
-    assert abs(dlat_deg * math.pi / 180 * mc.EARTH_RADIUS_M - 111.0) < 0.02
+    assert abs(dlat_deg * math.pi / 180 * EARTH_RADIUS_M - 111.0) < 0.02
     assert m.lon == round(CFG.mavlink.home_lon_deg * 1e7)
     assert m.relative_alt == 10000 and m.alt == round((CFG.mavlink.home_alt_m + 10.0) * 1000)
     assert (m.vx, m.vy, m.vz) == (100, -200, 50) and m.hdg == 27000 and m.time_boot_ms == 2000
