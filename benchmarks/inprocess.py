@@ -17,7 +17,7 @@ from mission.inprocess import fly, start_state, train_centres, wire_measurement
 from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.controllers import FeedbackLinearizingController, Reference
 from offboard_ctrl.kinds import ControllerKind
-from offboard_ctrl.mission_files import resolve_mission
+from vehicle_interface.mission_files import resolve_mission
 from sitl_plant.config import load_plant_config
 from sitl_plant.plant import PlantSim
 from sitl_plant.telemetry import fields_from_sensors

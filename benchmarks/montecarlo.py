@@ -22,7 +22,7 @@ import time
 
 from mission.compare import load_configs, run_comparison
 from offboard_ctrl.kinds import ControllerKind
-from offboard_ctrl.mission_files import resolve_mission
+from vehicle_interface.mission_files import resolve_mission
 
 
 def timed(plan, seeds, cfgs, jobs, engine):

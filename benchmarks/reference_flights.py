@@ -17,7 +17,7 @@ from mission.batch import Member, fly_batch
 from mission.experiments import load_configs
 from mission.inprocess import fly, train_centres
 from offboard_ctrl.kinds import ControllerKind
-from offboard_ctrl.mission_files import resolve_mission
+from vehicle_interface.mission_files import resolve_mission
 
 
 def digest(flight) -> str:

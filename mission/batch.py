@@ -24,7 +24,7 @@ from offboard_ctrl.batch import ControllerBatch, normalized_controls
 from offboard_ctrl.config import ControllerConfig
 from offboard_ctrl.controllers import CHANNELS, RbfCentres
 from offboard_ctrl.kinds import ControllerKind
-from offboard_ctrl.waypoints import MissionPlan
+from vehicle_interface.waypoints import MissionPlan
 from sitl_plant.batch import PlantBatch, WindBatch, telemetry_fields, unsupported_reason
 from sitl_plant.config import PlantConfig, WindConfig
 from vehicle_interface.actuators import ActuatorSetpoint

@@ -10,8 +10,8 @@ import time
 
 from offboard_ctrl.config import ConfigError as CtrlConfigError
 from offboard_ctrl.kinds import ControllerKind
-from offboard_ctrl.mission_files import resolve_mission
-from offboard_ctrl.waypoints import MissionError
+from vehicle_interface.mission_files import resolve_mission
+from vehicle_interface.waypoints import MissionError
 from sitl_plant.config import ConfigError as PlantConfigError
 
 from . import experiments as ex
@@ -60,7 +60,7 @@ def cmd_repro(args) -> int:
 
 def cmd_export(args) -> int:
     """Write a mission (packaged name or file) as QGC WPL 110."""
-    from offboard_ctrl.waypoints import format_qgc_wpl
+    from vehicle_interface.waypoints import format_qgc_wpl
     home = None
     if args.home is not None:
         try:

@@ -23,8 +23,8 @@ import numpy as np
 
 from offboard_ctrl.config import ControllerConfig
 from offboard_ctrl.kinds import ControllerKind
-from offboard_ctrl.mission_files import resolve_mission
-from offboard_ctrl.waypoints import MissionPlan
+from vehicle_interface.mission_files import resolve_mission
+from vehicle_interface.waypoints import MissionPlan
 from sitl_plant.config import PlantConfig
 from sitl_plant.plant import PlantSim
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from offboard_ctrl.config import ControllerConfig, load_controller_config
 from offboard_ctrl.kinds import ControllerKind
-from offboard_ctrl.waypoints import MissionPlan
+from vehicle_interface.waypoints import MissionPlan
 from sitl_plant.config import PlantConfig, load_plant_config
 from vehicle_interface.vehicle import VehicleParams, load_vehicle
 

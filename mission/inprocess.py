@@ -17,7 +17,7 @@ from offboard_ctrl.controllers import CHANNELS, FeedbackLinearizingController, R
 from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.measurement import Measurement
 from offboard_ctrl.rbf import kmeans_centres
-from offboard_ctrl.waypoints import MissionPlan
+from vehicle_interface.waypoints import MissionPlan
 from sitl_plant.config import PlantConfig
 from sitl_plant.dynamics import hover_state
 from sitl_plant.groundtruth import COLUMNS, groundtruth_row

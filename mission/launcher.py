@@ -24,8 +24,8 @@ import yaml
 
 from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.kinds import ControllerKind
-from offboard_ctrl.mission_files import resolve_mission_path
-from offboard_ctrl.waypoints import load_mission
+from vehicle_interface.mission_files import resolve_mission_path
+from vehicle_interface.waypoints import load_mission
 from sitl_plant.config import load_plant_config
 from vehicle_interface.vehicle import load_vehicle
 
@@ -236,7 +236,8 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
                   "--start-ned", f"{x!r},{-y!r},{-z!r}", "--start-yaw-deg", repr(-math.degrees(plan.start_yaw_rad)),
                   "--duration-s", repr(plan.duration_s), "--listen-port", str(plant_port),
                   "--controller-address", f"127.0.0.1:{ctrl_port}", "--log-dir", str(run / "plant"),
-                  "--spin-wait-wall-s", repr(plant_spin_s)]
+                  "--spin-wait-wall-s", repr(plant_spin_s),
+                  "--give-up-after-wall-s", repr(plant_cfg.clock.give_up_after_wall_s)]   # fly: both clocks give up
     if plant_config:
         plant_args += ["--config", plant_config]
     ctrl_cli = ["offboard_ctrl.cli", "--mission", str(mission_path), "--controller", controller,

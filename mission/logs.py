@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from offboard_ctrl.controllers import CHANNELS
-from offboard_ctrl.mission_files import packaged_mission_path
-from offboard_ctrl.waypoints import MissionPlan, load_mission
+from vehicle_interface.mission_files import packaged_mission_path
+from vehicle_interface.waypoints import MissionPlan, load_mission
 from sitl_plant.groundtruth import COLUMNS
 
 GROUNDTRUTH = "groundtruth.csv"
@@ -53,7 +53,7 @@ def _write_csv(path: Path, names, columns) -> None:
 
 
 def mission_yaml(plan: MissionPlan) -> str:
-    """The plan as a mission YAML in the z-up frame (offboard_ctrl.waypoints.parse_yaml_mission reads it)."""
+    """The plan as a mission YAML in the z-up frame (vehicle_interface.waypoints.parse_yaml_mission reads it)."""
     def vec(p):
         return "[" + ", ".join(repr(float(x)) for x in p) + "]"
     lines = [f"name: {json.dumps(plan.name)}", "frame: zup",

@@ -27,8 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from offboard_ctrl.controllers import CHANNELS
-from offboard_ctrl.mission_files import resolve_mission
-from offboard_ctrl.waypoints import MissionError, MissionPlan
+from vehicle_interface.mission_files import resolve_mission
+from vehicle_interface.waypoints import MissionError, MissionPlan
 
 from .logs import LogError, read_controller, read_groundtruth, read_meta, read_mission, theta_norms
 

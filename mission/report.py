@@ -33,7 +33,7 @@ import scipy
 
 from offboard_ctrl.config import ControllerConfig
 from offboard_ctrl.kinds import ControllerKind
-from offboard_ctrl.mission_files import resolve_mission
+from vehicle_interface.mission_files import resolve_mission
 from sitl_plant.config import PlantConfig
 
 from . import compare as cmp

@@ -26,8 +26,8 @@ from .controllers import FeedbackLinearizingController, RbfCentres
 from .kinds import ControllerKind
 from .links import SitlActuatorLink
 from .process import EXIT_USAGE, ControllerProcess, LoopOptions, RunLog
-from .mission_files import resolve_mission
-from .waypoints import MissionError
+from vehicle_interface.mission_files import resolve_mission
+from vehicle_interface.waypoints import MissionError
 
 PROG = "offboard-ctrl"
 

@@ -16,6 +16,9 @@ from vehicle_interface.mavlink2 import FastMessage, Mavlink2Decoder, fast_packin
 MSG_ID_HEARTBEAT = mavlink2.MAVLINK_MSG_ID_HEARTBEAT
 MSG_ID_ODOMETRY = mavlink2.MAVLINK_MSG_ID_ODOMETRY
 MSG_ID_HIGHRES_IMU = mavlink2.MAVLINK_MSG_ID_HIGHRES_IMU
+MSG_ID_STATUSTEXT = mavlink2.MAVLINK_MSG_ID_STATUSTEXT
+# a vehicle's HEARTBEAT system_status that ends the run (common.xml MAV_STATE): powering down, terminating
+MAV_STATES_ENDED = (mavlink2.MAV_STATE_POWEROFF, mavlink2.MAV_STATE_FLIGHT_TERMINATION)
 SEVERITY_WARNING = mavlink2.MAV_SEVERITY_WARNING
 SEVERITY_INFO = mavlink2.MAV_SEVERITY_INFO
 MISSION_STATE_ACTIVE = mavlink2.MISSION_STATE_ACTIVE

@@ -14,14 +14,15 @@ from vehicle_interface.transport import Transport
 from vehicle_interface.vehicle import VehicleParams
 
 from .actuators import normalized_controls
-from .codec import (COMP_ID_AUTOPILOT, COMP_ID_ONBOARD_COMPUTER, MISSION_STATE_ACTIVE, MSG_ID_HIGHRES_IMU,
-                    MSG_ID_ODOMETRY, MavlinkCodec)
+from .codec import (COMP_ID_AUTOPILOT, COMP_ID_ONBOARD_COMPUTER, MAV_STATES_ENDED, MISSION_STATE_ACTIVE,
+                    MSG_ID_HEARTBEAT, MSG_ID_HIGHRES_IMU, MSG_ID_ODOMETRY, MSG_ID_STATUSTEXT, MavlinkCodec)
 from .measurement import Measurement
 
 
 class VehicleLink(Protocol):
     vehicle_address: object
     telemetry_messages: int
+    vehicle_ended: str | None         # set when the vehicle says it stops (the loop exits 0 on it)
 
     def on_datagram(self, data: bytes, addr) -> None: ...
 
@@ -50,8 +51,10 @@ class SitlActuatorLink:
                  component_id: int = COMP_ID_ONBOARD_COMPUTER):
         self.transport = transport
         self.vehicle = vehicle
-        # only the frame's two messages are unpacked; the vehicle's streams are CRC-checked and counted
-        self.codec = MavlinkCodec(system_id, component_id, wanted=(MSG_ID_HIGHRES_IMU, MSG_ID_ODOMETRY))
+        # the frame's two messages are unpacked, and HEARTBEAT, STATUSTEXT (1 Hz, rare) for the end of the run;
+        # the other streams are CRC-checked and counted
+        self.codec = MavlinkCodec(system_id, component_id,
+                                  wanted=(MSG_ID_HIGHRES_IMU, MSG_ID_ODOMETRY, MSG_ID_HEARTBEAT, MSG_ID_STATUSTEXT))
         self.target_system, self.target_component = target_system, target_component
         self.vehicle_address = vehicle_address
         self._learn_address = vehicle_address is None
@@ -61,6 +64,8 @@ class SitlActuatorLink:
         self._imu = {}                  # time_usec -> specific force (HIGHRES_IMU seen, kept for re-sends)
         self._odom = {}                 # time_usec -> ODOMETRY message still waiting for its HIGHRES_IMU
         self._ready = []
+        self.vehicle_ended = None       # the vehicle's last STATUSTEXT (or its state) once it said it stops
+        self._last_text = None
 
     # -- in ------------------------------------------------------------------------------------------------
     def on_datagram(self, data: bytes, addr) -> None:
@@ -90,6 +95,10 @@ class SitlActuatorLink:
                     self._odom[t] = msg
                     if len(self._odom) > self.PENDING_FRAMES:
                         del self._odom[next(iter(self._odom))]
+            elif mid == MSG_ID_STATUSTEXT:
+                self._last_text = msg.text
+            elif mid == MSG_ID_HEARTBEAT and msg.system_status in MAV_STATES_ENDED:
+                self.vehicle_ended = self._last_text or f"HEARTBEAT system_status {msg.system_status}"
         if from_vehicle and self._learn_address:
             self.vehicle_address = addr
 

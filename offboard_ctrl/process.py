@@ -3,8 +3,9 @@
 `ControllerProcess.run()` answers every telemetry frame the link produces: a new frame steps the controller
 once and sends the setpoint stamped with the frame's time_usec; a re-sent frame gets the remembered answer; an
 older frame is counted and ignored. Non-finite telemetry or control output holds the hover setpoint (warned);
-no new frame for guard.stale_after_s warns; no telemetry for peer_timeout_s exits 3; the mission's end or
-SIGINT/SIGTERM exit 0 with the logs flushed. Wall-clock bookkeeping only, the clock injectable for tests;
+no new frame for guard.stale_after_s warns; no telemetry for peer_timeout_s exits 3; the mission's end, the
+vehicle's end of run (link.vehicle_ended: HEARTBEAT MAV_STATE_POWEROFF) or SIGINT/SIGTERM exit 0 with the logs
+flushed. Wall-clock bookkeeping only, the clock injectable for tests;
 the rules are specified in docs/protocol.md.
 """
 from __future__ import annotations
@@ -22,7 +23,7 @@ from .codec import MISSION_STATE_COMPLETE, SEVERITY_INFO, SEVERITY_WARNING
 from .controllers import CHANNELS, FeedbackLinearizingController, Reference
 from .links import VehicleLink
 from .measurement import Measurement
-from .waypoints import MissionPlan
+from vehicle_interface.waypoints import MissionPlan
 
 EXIT_OK = 0
 EXIT_USAGE = 2
@@ -218,6 +219,11 @@ class ControllerProcess:
             self._next_heartbeat += period
             if self._next_heartbeat <= now:
                 self._next_heartbeat = now + period
+        ended = getattr(self.link, "vehicle_ended", None)
+        if ended is not None:
+            self.exit_code, self.exit_reason = EXIT_OK, f"vehicle ended the run: {ended}"
+            self._say(f"the vehicle ended the run ({ended}); mission {self._mission_state()}: exiting")
+            return 0.0
         seen = self.link.telemetry_messages
         if seen != self._seen_messages:
             self._seen_messages, self._last_telemetry_at = seen, now
@@ -239,6 +245,11 @@ class ControllerProcess:
             self._status(f"telemetry stale: no new frame for {self.opt.stale_after_s:g} s", SEVERITY_WARNING)
         until_heartbeat = self._next_heartbeat - now
         return min(self.opt.max_wait_s, until_heartbeat) if until_heartbeat > 0.0 else self.opt.max_wait_s
+
+    def _mission_state(self) -> str:
+        if self.newest_usec < 0:
+            return "not started"
+        return f"not complete (last frame t={self.newest_usec * 1e-6:.3f} s of {self.plan.duration_s:g} s)"
 
     # -- reporting -----------------------------------------------------------------------------------------
     def _say(self, text: str) -> None:

@@ -1,15 +1,20 @@
 """sitl-plant: the simulated vehicle as a MAVLink 2 UDP endpoint, and a Dryden wind sampler.
 
     sitl-plant [--config plant.yaml] [--seed N] [--wind none|light|moderate|severe] [--coupling force|matched]
-               [--clock lockstep|realtime] [--start-ned N,E,D] [--start-yaw-deg Y] [--duration-s T]
-               [--listen-port P] [--controller-address HOST:PORT] [--gcs-address HOST:PORT|none]
-               [--log-dir DIR] [--give-up-after-wall-s S]
+               [--clock lockstep|realtime] [--mission NAME|FILE | --start-ned N,E,D [--start-yaw-deg Y]]
+               [--duration-s T] [--listen-port P] [--controller-address HOST:PORT] [--gcs-address HOST:PORT|none]
+               [--log-dir DIR] [--give-up-after-wall-s S|never]
     sitl-plant wind --altitude-m H --w20-kt W --airspeed-m-s V --dt S --seconds T --seed N --out FILE.csv
 
 Without --config the packaged default (sitl_plant/data/plant.yaml) is used; flags override its values. A relative
 `vehicle:` path in a config file is read relative to that file's folder (vehicle_interface.yamlconfig).
+`--mission` (a packaged name or a file, the controller's resolver) starts the vehicle where the mission starts,
+runs for the mission's duration unless --duration-s, and takes a global QGC file's home as the GPS home.
+Realtime waits for the controller's first answer indefinitely (Ctrl-C ends it) unless --give-up-after-wall-s;
+lockstep gives up after the config's clock.give_up_after_wall_s ('never' waits). At the end the plant sends a
+STATUSTEXT and a HEARTBEAT with MAV_STATE_POWEROFF (the controller exits on it).
 Exit codes: 0 done (duration reached, or stopped by SIGINT/SIGTERM), 2 bad config / arguments / port in use,
-3 lockstep gave up waiting for the controller. The log paths are printed on stdout at exit.
+3 gave up waiting for the controller. The log paths are printed on stdout at exit.
 """
 from __future__ import annotations
 
@@ -62,6 +67,10 @@ def _positive(text: str) -> float:
     return v
 
 
+def _give_up(text: str) -> float:
+    return math.inf if text == "never" else _positive(text)
+
+
 def _port(text: str) -> int:
     try:
         v = int(text)
@@ -82,17 +91,22 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--wind", choices=("none", "light", "moderate", "severe"), help="turbulence preset")
     p.add_argument("--coupling", choices=("force", "matched"), help="how the wind enters the model")
     p.add_argument("--clock", choices=("lockstep", "realtime"), help="lockstep (default) or wall-clock paced")
-    p.add_argument("--start-ned", type=_triple, default=(0.0, 0.0, -2.0), metavar="N,E,D",
+    p.add_argument("--mission", metavar="NAME|FILE",
+                   help="start where this mission starts (packaged name or file) and run for its duration")
+    p.add_argument("--start-ned", type=_triple, default=None, metavar="N,E,D",
                    help="start position, local NED metres (default 0,0,-2: 2 m above home)")
-    p.add_argument("--start-yaw-deg", type=_finite, default=0.0, metavar="Y", help="start heading (deg, NED)")
+    p.add_argument("--start-yaw-deg", type=_finite, default=None, metavar="Y", help="start heading (deg, NED; "
+                                                                                   "default 0)")
     p.add_argument("--duration-s", type=_positive, metavar="T",
-                   help="stop after T simulated seconds (default: run until SIGINT/SIGTERM)")
+                   help="stop after T simulated seconds (default: the mission's duration with --mission, else "
+                        "run until SIGINT/SIGTERM)")
     p.add_argument("--listen-port", type=_port, metavar="P", help="the plant's UDP port")
     p.add_argument("--controller-address", metavar="HOST:PORT", help="where telemetry frames go")
     p.add_argument("--gcs-address", metavar="HOST:PORT|none", help="where the GCS streams go ('none': nowhere)")
     p.add_argument("--log-dir", metavar="DIR", help="log folder (default ./runs/plant-<UTC timestamp>)")
-    p.add_argument("--give-up-after-wall-s", type=_positive, metavar="S",
-                   help="lockstep: exit 3 after S wall seconds without the controller's answer")
+    p.add_argument("--give-up-after-wall-s", type=_give_up, metavar="S|never",
+                   help="exit 3 after S wall seconds without the controller's answer (default: the config's "
+                        "clock.give_up_after_wall_s in lockstep, never in realtime)")
     p.add_argument("--spin-wait-wall-s", type=_finite, metavar="S",
                    help="lockstep: poll for the controller's answer S wall seconds before sleeping (0: sleep at "
                         "once; only worth it when the controller has a CPU of its own)")
@@ -157,6 +171,8 @@ def build_config(args) -> tuple:
         clock = replace(clock, mode=args.clock)
     if args.give_up_after_wall_s is not None:
         clock = replace(clock, give_up_after_wall_s=args.give_up_after_wall_s)
+    elif clock.mode == "realtime":          # two shells: wait for the controller as long as it takes
+        clock = replace(clock, give_up_after_wall_s=math.inf)
     if args.spin_wait_wall_s is not None:
         clock = replace(clock, spin_wait_wall_s=args.spin_wait_wall_s)
     mav = cfg.mavlink
@@ -166,6 +182,9 @@ def build_config(args) -> tuple:
         mav = replace(mav, controller_address=args.controller_address)
     if args.gcs_address is not None:
         mav = replace(mav, gcs_address=args.gcs_address)
+    start = mission_start(args)
+    if start.home is not None:
+        mav = replace(mav, home_lat_deg=start.home[0], home_lon_deg=start.home[1], home_alt_m=start.home[2])
     cfg = replace(cfg, clock=clock, mavlink=mav)
     try:
         clock.validate()            # the file's values were checked on load: only a flag can fail here
@@ -180,7 +199,33 @@ def build_config(args) -> tuple:
         parse_address(cfg.mavlink.gcs_address)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    return cfg, load_vehicle(cfg.vehicle)
+    return cfg, load_vehicle(cfg.vehicle), start
+
+
+@dataclasses.dataclass(frozen=True)
+class Start:
+    ned_m: tuple = (0.0, 0.0, -2.0)
+    yaw_deg: float = 0.0
+    duration_s: float | None = None
+    home: tuple | None = None            # (lat, lon, alt AMSL) of a global mission file
+
+
+def mission_start(args) -> Start:
+    """The start pose, duration and home from --mission or --start-ned/--start-yaw-deg; UsageError if both."""
+    if args.mission is None:
+        return Start(args.start_ned or Start.ned_m, args.start_yaw_deg or 0.0, args.duration_s)
+    if args.start_ned is not None or args.start_yaw_deg is not None:
+        raise UsageError("give --mission or --start-ned/--start-yaw-deg, not both")
+    from vehicle_interface.frames import ned_from_zup
+    from vehicle_interface.mission_files import resolve_mission
+    from vehicle_interface.waypoints import MissionError
+    try:
+        plan = resolve_mission(args.mission)
+    except MissionError as exc:
+        raise UsageError(str(exc)) from None
+    ned = tuple(float(v) + 0.0 for v in ned_from_zup(plan.start_pos_m))
+    duration = args.duration_s if args.duration_s is not None else plan.duration_s
+    return Start(ned, -math.degrees(plan.start_yaw_rad) + 0.0, duration, plan.home_global)
 
 
 def default_log_dir() -> Path:
@@ -196,7 +241,7 @@ def default_log_dir() -> Path:
 def run_main(argv) -> int:
     args = run_parser().parse_args(_join_negative_values(argv))
     try:
-        cfg, vehicle = build_config(args)
+        cfg, vehicle, start = build_config(args)
     except (ConfigError, UsageError) as exc:
         print(f"sitl-plant: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -208,9 +253,9 @@ def run_main(argv) -> int:
         print(f"sitl-plant: {exc}", file=sys.stderr)
         return EXIT_USAGE
     try:
-        opts = RunOptions(duration_s=args.duration_s, start_ned_m=args.start_ned, start_yaw_deg=args.start_yaw_deg,
+        opts = RunOptions(duration_s=start.duration_s, start_ned_m=start.ned_m, start_yaw_deg=start.yaw_deg,
                           log_dir=Path(args.log_dir) if args.log_dir else default_log_dir(),
-                          config_path=args.config)
+                          config_path=args.config, mission=args.mission)
         try:
             proc = PlantProcess(cfg, vehicle, opts, transport)
         except (TransportError, OSError) as exc:

@@ -1,13 +1,14 @@
 """The plant's clock: when a frame is stepped and with which setpoint (rules: docs/protocol.md, Clocks).
 
 Lockstep: `await_answer(time_usec, frame)` waits for the setpoint stamped time_usec, re-sends the frame after
-resend_after_wall_s, gives up after give_up_after_wall_s (None), and returns its controls or HELD (non-finite:
+resend_after_wall_s, gives up after give_up_after_wall_s (None; inf: never), and returns its controls or HELD (non-finite:
 keep the previous setpoint). Realtime: `serve_until(deadline)` serves the link until a wall-clock deadline,
 recording latencies and the latest valid setpoint; `realtime_inputs(timeout_us)` applies it, or flies the
 failsafe after timeout_us of simulated silence. Counters feed summary.json.
 """
 from __future__ import annotations
 
+import math
 import time
 
 from vehicle_interface.actuators import ActuatorSetpoint
@@ -88,9 +89,12 @@ class PlantClock:
                 self.resends += 1
                 last_send = now
             if now >= next_notice:
-                self._say(f"waiting for controller at t={time_usec * 1e-6:.3f} s (no setpoint for {waited:.1f} s)")
                 link.send_heartbeat()
                 next_notice = now + 1.0
+                if give_up != math.inf:
+                    self._say(f"waiting for controller at t={time_usec * 1e-6:.3f} s (no setpoint for {waited:.1f} s)")
+                elif waited < 1.5 or int(waited) % 10 == 0:    # waiting indefinitely: say so every 10 s
+                    self._say(f"waiting for a controller ({waited:.0f} s; start offboard-ctrl, Ctrl-C stops)")
 
     def _answer_in(self, batch, time_usec: int):
         """The first setpoint stamped time_usec in these datagrams (all of them handled); others are stale."""

@@ -239,6 +239,15 @@ class PlantCodec:
         return self._pack(mavlink.MAVLink_sys_status_message(SENSORS_PRESENT, SENSORS_PRESENT, health, 0,
                                                              65535, -1, -1, 0, 0, 0, 0, 0, 0))
 
+    def statustext(self, text: str, severity: int = mavlink.MAV_SEVERITY_NOTICE) -> bytes:
+        """STATUSTEXT (ASCII, cut to its 50 characters)."""
+        return self._pack(mavlink.MAVLink_statustext_message(severity, text.encode("ascii", "replace")[:50], 0, 0))
+
+    def end_of_run(self, text: str, armed: bool) -> tuple:
+        """The run is over: (STATUSTEXT `text`, HEARTBEAT with MAV_STATE_POWEROFF: common.xml's "System just
+        initialized its power-down sequence, will shut down now"). Spec: docs/protocol.md."""
+        return self.statustext(text), self.heartbeat(armed, mavlink.MAV_STATE_POWEROFF)
+
     def command_ack(self, command: int, result: int, target_system: int, target_component: int) -> bytes:
         return self._pack(mavlink.MAVLink_command_ack_message(command, result, 0, 0, target_system, target_component))
 

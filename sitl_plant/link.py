@@ -159,6 +159,14 @@ class PlantLink:
             self.transport.send(data, addr)
         self.tlog.write(data, wall_us())
 
+    def send_end_of_run(self, text: str):
+        """STATUSTEXT `text` + HEARTBEAT MAV_STATE_POWEROFF, one datagram to the controller and the GCS: the
+        plant stops now."""
+        text_msg, heartbeat = self.codec.end_of_run(text, self.vehicle.armed)
+        for addr in self.stream_dests:
+            self.transport.send(text_msg + heartbeat, addr)
+        self.tlog.write_pair(text_msg, heartbeat, wall_us())
+
     def reply(self, data: bytes, addr):
         self.transport.send(data, addr)
         self.tlog.write(data, wall_us())

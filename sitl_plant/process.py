@@ -43,6 +43,7 @@ class RunOptions:
     start_yaw_deg: float = 0.0
     log_dir: Path = Path("runs/plant")
     config_path: str | None = None           # for the summary only
+    mission: str | None = None               # --mission as given: for the summary only
 
 
 def lockstep_spin_wait_s(clock) -> float:
@@ -207,14 +208,19 @@ class PlantProcess:
         """Exit reason and code; the final frame (at t_N, so the controller sees the end) after a full run;
         the final ground-truth row."""
         code = EXIT_OK
+        t = self.plant.time_s
         if self.clock.gave_up:
             self.exit_reason, code = "gave_up", EXIT_GAVE_UP
+            text = f"sim ended t={t:.2f}s: no controller"
         elif stopped:
             self.exit_reason = "signal"
+            text = f"sim ended t={t:.2f}s: stopped"
         else:
             self.exit_reason = "duration"
             fields = fields_from_sensors(self.plant.sensors())
             self.link.send_frame(self.codec.encode_frame(fields), fields)
+            text = f"sim ended t={t:.2f}s: duration reached"
+        self.link.send_end_of_run(text)              # the controller stops on it (docs/protocol.md)
         self.gt.write(groundtruth_row(self.plant))
         return code
 
@@ -268,7 +274,9 @@ class PlantProcess:
                     "gcs_address": cfg.mavlink.gcs_address, "system_id": cfg.mavlink.system_id,
                     "controller_system_id": cfg.mavlink.controller_system_id,
                     "resend_after_wall_s": cfg.clock.resend_after_wall_s,
-                    "give_up_after_wall_s": cfg.clock.give_up_after_wall_s,
+                    "give_up_after_wall_s": (cfg.clock.give_up_after_wall_s
+                                             if math.isfinite(cfg.clock.give_up_after_wall_s) else None),
+                    "mission": self.opts.mission,
                     "setpoint_timeout_sim_s": cfg.clock.setpoint_timeout_sim_s},
         }
 

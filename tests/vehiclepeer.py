@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink2
 from offboard_ctrl.measurement import Measurement
 
 REPO = Path(__file__).resolve().parents[1]
-HOVER_MISSION = REPO / "offboard_ctrl" / "data" / "missions" / "hover.yaml"
+HOVER_MISSION = REPO / "vehicle_interface" / "data" / "missions" / "hover.yaml"
 PY_PREFIX = []           # e.g. ["-m", "cProfile", "-o", "prof.out"] to profile the controller
 
 

@@ -16,8 +16,8 @@ from mission.logs import read_groundtruth
 from mission.metrics import iae_per_axis
 from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.kinds import ControllerKind
-from offboard_ctrl.mission_files import resolve_mission
-from offboard_ctrl.waypoints import load_mission
+from vehicle_interface.mission_files import resolve_mission
+from vehicle_interface.waypoints import load_mission
 from sitl_plant.config import default_path, load_plant_config
 from vehicle_interface.vehicle import load_vehicle
 

@@ -21,7 +21,7 @@ from mission.inprocess import fly, start_state, train_centres, with_turbulence
 from mission.metrics import iae_per_axis
 from offboard_ctrl.batch import ControllerBatch
 from offboard_ctrl.kinds import ControllerKind
-from offboard_ctrl.mission_files import resolve_mission
+from vehicle_interface.mission_files import resolve_mission
 from sitl_plant.batch import PlantBatch, WindBatch, telemetry_fields, unsupported_reason
 from sitl_plant.plant import PlantSim
 from sitl_plant.telemetry import fields_from_sensors

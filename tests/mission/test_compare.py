@@ -19,8 +19,8 @@ from mission.inprocess import fly, train_centres
 from mission.logs import flight_dir, read_controller, read_groundtruth, write_flight
 from mission.metrics import iae_per_axis
 from offboard_ctrl.kinds import ControllerKind
-from offboard_ctrl.mission_files import resolve_mission
-from offboard_ctrl.waypoints import load_mission
+from vehicle_interface.mission_files import resolve_mission
+from vehicle_interface.waypoints import load_mission
 from sitl_plant.groundtruth import COLUMNS
 
 MISSION_YAML = """name: hover-short

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from mission.metrics import iae_per_axis
-from offboard_ctrl.mission_files import resolve_mission, resolve_mission_path
-from offboard_ctrl.waypoints import MissionError, load_mission, parse_mission
+from vehicle_interface.mission_files import resolve_mission, resolve_mission_path
+from vehicle_interface.waypoints import MissionError, load_mission, parse_mission
 
 
 def test_square_yaml_and_qgc_wpl_agree():
@@ -89,7 +89,7 @@ def test_repro_json_shape_and_no_wind_floor():
 
 
 def test_resolver_packaged_names_and_files(tmp_path):
-    from offboard_ctrl.mission_files import packaged_dir, packaged_missions
+    from vehicle_interface.mission_files import packaged_dir, packaged_missions
     assert packaged_missions() == ("hover", "square", "square.waypoints")
     assert resolve_mission_path("hover") == packaged_dir() / "hover.yaml"
     assert resolve_mission_path("square.yaml") == packaged_dir() / "square.yaml"

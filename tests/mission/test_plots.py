@@ -12,7 +12,7 @@ from mission.experiments import load_configs
 from mission.cli import main
 from mission.logs import LogError, flight_dir, read_controller, read_groundtruth, theta_norms
 from offboard_ctrl.kinds import ControllerKind
-from offboard_ctrl.waypoints import load_mission
+from vehicle_interface.waypoints import load_mission
 from sitl_plant.groundtruth import COLUMNS
 
 MISSION_YAML = """name: hover-short

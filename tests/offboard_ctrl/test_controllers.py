@@ -12,7 +12,7 @@ from mission.metrics import iae_per_axis
 from offboard_ctrl import rbf
 from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.controllers import CHANNELS, FeedbackLinearizingController, RbfCentres
-from offboard_ctrl.mission_files import resolve_mission
+from vehicle_interface.mission_files import resolve_mission
 from sitl_plant.config import load_plant_config
 from vehicle_interface.actuators import ActuatorSetpoint
 from vehicle_interface.vehicle import load_vehicle

@@ -23,7 +23,7 @@ from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.controllers import FeedbackLinearizingController, RbfCentres, Reference
 from offboard_ctrl.links import SitlActuatorLink
 from offboard_ctrl.process import ControllerProcess, LoopOptions, RunLog
-from offboard_ctrl.waypoints import load_mission
+from vehicle_interface.waypoints import load_mission
 from vehicle_interface.transport import MemoryTransport
 
 from vehiclepeer import (HOVER_MISSION, REPO, VehiclePeer, f32, frame_datagrams, free_udp_port, pack,

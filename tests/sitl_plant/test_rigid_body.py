@@ -9,8 +9,8 @@ import yaml
 from mission.inprocess import fly
 from mission.metrics import iae_per_axis
 from offboard_ctrl.config import load_controller_config
-from offboard_ctrl.mission_files import resolve_mission
-from offboard_ctrl.waypoints import load_mission
+from vehicle_interface.mission_files import resolve_mission
+from vehicle_interface.waypoints import load_mission
 from sitl_plant.config import ConfigError, default_path, load_plant_config
 from sitl_plant.dynamics import body_rates_from_euler_rates, hover_state
 from vehicle_interface.vehicle import InertiaKgM2

@@ -1,9 +1,10 @@
 """Where a mission comes from: a packaged name or a file path, resolved by one rule for every command.
 
-`resolve_mission_path(text)`: an existing file wins; otherwise a packaged mission (offboard_ctrl/data/missions)
+`resolve_mission_path(text)`: an existing file wins; otherwise a packaged mission (vehicle_interface/data/missions)
 named with its extension ("square.waypoints") or without it for YAML ("hover", "square"); anything else is one
 MissionError naming the text and the packaged names. `resolve_mission(text)` loads it (waypoints.load_mission).
-The controller process owns the packaged missions so that `offboard-ctrl --mission hover` works without mission/.
+Shared by both processes (`offboard-ctrl --mission hover` flies it, `sitl-plant --mission hover` starts where it
+starts), so it lives in vehicle_interface with the packaged missions.
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ from .waypoints import MissionError, MissionPlan, load_mission
 
 
 def packaged_dir() -> Path:
-    return Path(str(resources.files("offboard_ctrl") / "data" / "missions"))
+    return Path(str(resources.files("vehicle_interface") / "data" / "missions"))
 
 
 def packaged_missions() -> tuple:

@@ -5,8 +5,8 @@ import math
 import pytest
 
 from mission.cli import main as mission_main
-from offboard_ctrl.mission_files import resolve_mission
-from offboard_ctrl.waypoints import MissionError, load_mission, parse_qgc_wpl
+from vehicle_interface.mission_files import resolve_mission
+from vehicle_interface.waypoints import MissionError, load_mission, parse_qgc_wpl
 from vehicle_interface.geo import DEFAULT_HOME, EARTH_RADIUS_M, FlatEarth
 
 HOME = (47.397742, 8.545594, 488.0)
