@@ -1,6 +1,7 @@
 """sitl-plant's command line: flags, exit codes, error messages, default log folder, and `sitl-plant wind`."""
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import socket
@@ -91,6 +92,20 @@ def test_bad_flags_exit_2(tmp_path):
         r = run_cli(args + ["--listen-port", free_udp_port(), "--log-dir", tmp_path / "l"], timeout=10)
         assert r.returncode == 2, args
         assert r.stderr.strip()
+
+
+@pytest.mark.parametrize("args,msg", [
+    (["--mission", "nope"], "nope: no such mission file, and not a packaged mission"),
+    (["--mission", "hover", "--start-ned", "0,0,-1"], "give --mission or --start-ned/--start-yaw-deg, not both"),
+    (["--give-up-after-wall-s", "soon"], "expected a number"),
+])
+def test_bad_mission_and_give_up_are_one_line_errors(args, msg, tmp_path, capsys):
+    from sitl_plant.cli import main
+    with pytest.raises(SystemExit) if "--give-up-after-wall-s" in args else contextlib.nullcontext():
+        assert main(args + ["--listen-port", "0", "--log-dir", str(tmp_path / "l")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert msg in err and "Traceback" not in err
+    assert not (tmp_path / "l").exists()
 
 
 def test_default_log_dir_start_pose_and_a_vehicle_beside_the_config(tmp_path):

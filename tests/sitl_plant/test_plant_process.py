@@ -353,7 +353,9 @@ def test_arm_disarm_and_the_gcs_handshake(tmp_path):
     pv = peer.of_type("PARAM_VALUE")
     assert len(pv) == pv[0].param_count >= 1
     assert [m.count for m in peer.of_type("MISSION_COUNT")] == [0]
-    hb_disarmed = peer.of_type("HEARTBEAT")[-1]                           # the one asked for at frame 15
+    *_, hb_disarmed, hb_end = peer.of_type("HEARTBEAT")                  # the one asked for at frame 15, the end
+    assert hb_end.system_status == mavlink.MAV_STATE_POWEROFF and hb_end.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    assert peer.of_type("STATUSTEXT")[-1].text == "sim ended t=0.10s: duration reached"
     assert not hb_disarmed.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert hb_disarmed.system_status == mavlink.MAV_STATE_STANDBY
     thrust = [r[I_THRUST] for r in read_csv(log_dir / "groundtruth.csv")]
