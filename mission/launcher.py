@@ -295,6 +295,10 @@ def cmd_fly(args) -> int:
     signal.signal(signal.SIGTERM, _raise_interrupt)     # so the children are stopped on SIGTERM too
     try:
         wind = args.wind or (None if args.plant_config else "light")
+        if wind is None:            # the rule is documented; say which wind it picked (README: Default wind)
+            progress(f"fly: wind from {args.plant_config}: turbulence "
+                     f"{load_plant_config(args.plant_config).wind.turbulence} (no --wind given; the packaged "
+                     "flight uses --wind light)")
         res = fly_two_process(args.mission, args.controller, args.clock, wind, args.coupling, args.seed,
                               args.log_dir, args.plant_config, args.controller_config, args.timeout_s, progress,
                               args.lockstep_wait)

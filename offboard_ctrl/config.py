@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Literal
 
 from vehicle_interface.vehicle import packaged_vehicle_path
-from vehicle_interface.yamlconfig import ConfigError, build, load_yaml, resolve_named_file
+from vehicle_interface.yamlconfig import ConfigError, load_config, resolve_named_file
 
 from .kinds import ControllerKind
 
@@ -110,8 +110,7 @@ def default_path(name: str) -> Path:
 
 def load_controller_config(path: str | Path | None = None) -> ControllerConfig:
     """The controller config of `path` (None: the packaged default), its `vehicle` resolved like the plant's."""
-    source = default_path("controller.yaml") if path is None else Path(path)
-    cfg = build(ControllerConfig, load_yaml(source), str(source))
+    cfg = load_config(ControllerConfig, path, default_path("controller.yaml"))
     if cfg.vehicle != "default":
         cfg = replace(cfg, vehicle=str(resolve_named_file(cfg.vehicle, path, packaged_vehicle_path())))
     return cfg

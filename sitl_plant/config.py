@@ -12,7 +12,7 @@ from typing import Literal
 
 from vehicle_interface.geo import DEFAULT_HOME
 from vehicle_interface.vehicle import packaged_vehicle_path
-from vehicle_interface.yamlconfig import ConfigError, build, load_yaml, resolve_named_file
+from vehicle_interface.yamlconfig import ConfigError, load_config, resolve_named_file
 
 __all__ = ["ConfigError", "PlantConfig", "WindConfig", "ImuConfig", "MavlinkConfig", "ClockConfig",
            "load_plant_config", "default_path"]
@@ -132,8 +132,7 @@ def default_path(name: str) -> Path:
 def load_plant_config(path: str | Path | None = None) -> PlantConfig:
     """The plant config of `path` (None: the packaged default), its `vehicle` resolved to a usable path
     (resolve_named_file), so that every reader of the config loads the same vehicle file."""
-    source = default_path("plant.yaml") if path is None else Path(path)
-    cfg = build(PlantConfig, load_yaml(source), str(source))
+    cfg = load_config(PlantConfig, path, default_path("plant.yaml"))
     if cfg.vehicle != "default":
         cfg = replace(cfg, vehicle=str(resolve_named_file(cfg.vehicle, path, packaged_vehicle_path())))
     return cfg

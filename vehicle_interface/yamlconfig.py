@@ -4,12 +4,15 @@ Contract: every key of the dataclass must be present unless it has a default; an
 declare is an error; every error names the key path and the file. Supported field types: bool, int, float,
 str, typing.Literal choices, tuple[float, ...], nested dataclasses and `X | None`. A file named inside a
 config file (`vehicle: my_vehicle.yaml`) is resolved by `resolve_named_file`: relative to the folder of the
-file that names it, whatever the working directory.
+file that names it, whatever the working directory. `load_config(cls, path, packaged)`: a user's file may leave
+out a whole section (a top-level key holding a dataclass), which is then taken from the packaged file with a
+note naming the file and the section; inside a section, and for the other top-level keys, the rules stay strict.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import types
 import typing
 from pathlib import Path
@@ -35,6 +38,29 @@ def load_yaml(path: str | Path) -> dict:
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping at top level")
     return data
+
+
+def _note_stderr(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+def load_config(cls, path: str | Path | None, packaged: Path, note=_note_stderr):
+    """Dataclass `cls` from the YAML at `path` (None: `packaged`). Each top-level section (a field whose type is
+    a dataclass) missing from a user's file is the packaged file's, and `note` gets one line naming the file and
+    the section. An explicit section is used as written (strict, like everything else)."""
+    if path is None:
+        return build(cls, load_yaml(packaged), str(packaged))
+    data = load_yaml(path)
+    hints = typing.get_type_hints(cls)
+    sections = [f.name for f in dataclasses.fields(cls) if dataclasses.is_dataclass(hints[f.name])]
+    missing = [name for name in sections if name not in data]
+    if missing:
+        defaults = load_yaml(packaged)
+        for name in missing:
+            if name in defaults:
+                data[name] = defaults[name]
+                note(f"{path}: no '{name}' section: using the packaged default's ({packaged})")
+    return build(cls, data, str(path))
 
 
 def resolve_named_file(name: str, naming_file: str | Path | None, packaged: Path) -> Path:
