@@ -15,10 +15,9 @@ from bisect import bisect_right
 from dataclasses import dataclass
 from functools import cached_property
 
-import yaml
-
 from vehicle_interface.frames import ned_from_zup, zup_from_ned
 from vehicle_interface.geo import DEFAULT_HOME, FlatEarth
+from vehicle_interface.yamlconfig import parse_mapping
 
 
 class MissionError(ValueError):
@@ -87,12 +86,7 @@ def _check_keys(item, allowed, required, where: str, source: str) -> None:
 
 
 def parse_yaml_mission(text: str, source: str) -> MissionPlan:
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise MissionError(f"{source}: not valid YAML: {exc}") from None
-    if not isinstance(data, dict):
-        raise MissionError(f"{source}: expected a mapping")
+    data = parse_mapping(text, source, MissionError)
     _check_keys(data, ("name", "frame", "start", "waypoints", "acceptance_radius_m", "description"),
                 ("frame", "start", "waypoints"), "", source)
     frame = data["frame"]

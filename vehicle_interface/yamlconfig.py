@@ -31,12 +31,17 @@ def load_yaml(path: str | Path) -> dict:
         text = path.read_text()
     except OSError as exc:
         raise ConfigError(f"{path}: cannot read: {exc.strerror}") from None
+    return parse_mapping(text, path)
+
+
+def parse_mapping(text: str, source, error=ConfigError) -> dict:
+    """The YAML mapping in `text`; `error` (naming `source`) if it cannot be parsed or is not a mapping."""
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{path}: not valid YAML: {exc}") from None
+        raise error(f"{source}: not valid YAML: {exc}") from None
     if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a mapping at top level")
+        raise error(f"{source}: expected a mapping at top level")
     return data
 
 
