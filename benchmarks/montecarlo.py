@@ -23,7 +23,7 @@ import time
 from mission.compare import run_comparison
 from mission.experiments import load_configs
 from offboard_ctrl.kinds import ControllerKind
-from offboard_ctrl.mission_files import resolve_mission
+from vehicle_interface.mission_files import resolve_mission
 
 
 def timed(plan, seeds, cfgs, jobs, engine):

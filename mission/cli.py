@@ -11,9 +11,9 @@ import time
 
 from offboard_ctrl.config import ConfigError as CtrlConfigError
 from offboard_ctrl.kinds import ControllerKind
-from offboard_ctrl.mission_files import resolve_mission
+from vehicle_interface.mission_files import resolve_mission
 from offboard_ctrl.selection import add_rbf_arguments, check_controller, controller_arg
-from offboard_ctrl.waypoints import MissionError
+from vehicle_interface.waypoints import MissionError
 from sitl_plant.config import ConfigError as PlantConfigError
 from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
 
@@ -86,6 +86,26 @@ def cmd_train_centres(args) -> int:
         print(f"sitl-mission train-centres: cannot write {args.out}: {exc.strerror}", file=sys.stderr)
         return 2
     print(f"centres: {os.path.abspath(args.out)}", file=sys.stderr)
+
+
+def cmd_export(args) -> int:
+    """Write a mission (packaged name or file) as QGC WPL 110."""
+    from vehicle_interface.waypoints import format_qgc_wpl
+    home = None
+    if args.home is not None:
+        try:
+            home = tuple(float(v) for v in args.home.split(","))
+        except ValueError:
+            home = ()
+        if len(home) != 3:
+            raise MissionError(f"--home {args.home}: expected LAT,LON,ALT (degrees, degrees, metres AMSL)")
+    text = format_qgc_wpl(resolve_mission(args.mission), args.frame, home)
+    try:
+        with open(args.out, "w") as fh:
+            fh.write(text)
+    except OSError as exc:
+        raise MissionError(f"{args.out}: cannot write: {exc.strerror}") from None
+    print(f"wrote {os.path.abspath(args.out)}", file=sys.stderr)
     return 0
 
 
@@ -122,6 +142,15 @@ def build_parser():
     t.add_argument("--controller-config", default=None, help="controller YAML (default: the packaged one)")
     t.add_argument("--out", required=True, help="centres YAML to write (relative to the current folder)")
     t.set_defaults(func=cmd_train_centres)
+    e = sub.add_parser("export", help="write a mission as QGC WPL 110 (Mission Planner, QGroundControl)",
+                       formatter_class=HelpFormatter, epilog=RELATIVE_PATHS)
+    e.add_argument("mission", metavar="MISSION", help="packaged mission name or file")
+    e.add_argument("--out", required=True, help="the .waypoints file to write (relative to the current folder)")
+    e.add_argument("--frame", choices=("local", "global"), default="local",
+                   help="local: frame 1, row 0 the start; global: row 0 home, waypoints in frame 3")
+    e.add_argument("--home", default=None, help="LAT,LON,ALT_AMSL of home for --frame global "
+                                                "(default: the mission's own, else the plant's default home)")
+    e.set_defaults(func=cmd_export)
     launcher.register(sub)
     from . import compare, plots, report    # compare, plot, report: their options live in those modules
     compare.add_parser(sub)

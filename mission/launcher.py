@@ -27,8 +27,8 @@ import yaml
 from offboard_ctrl.config import load_controller_config, with_rbf_law
 from offboard_ctrl.kinds import ControllerKind
 from offboard_ctrl.selection import RECOMMENDED_ADAPTATION, add_rbf_arguments, check_controller, controller_arg
-from offboard_ctrl.mission_files import resolve_mission_path
-from offboard_ctrl.waypoints import load_mission
+from vehicle_interface.mission_files import resolve_mission_path
+from vehicle_interface.waypoints import load_mission
 from sitl_plant.config import load_plant_config
 from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
 from vehicle_interface.vehicle import load_vehicle
@@ -263,7 +263,8 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
                   "--start-ned", f"{x!r},{-y!r},{-z!r}", "--start-yaw-deg", repr(-math.degrees(plan.start_yaw_rad)),
                   "--duration-s", repr(plan.duration_s), "--listen-port", str(plant_port),
                   "--controller-address", f"127.0.0.1:{ctrl_port}", "--log-dir", str(run / "plant"),
-                  "--spin-wait-wall-s", repr(plant_spin_s)]
+                  "--spin-wait-wall-s", repr(plant_spin_s),
+                  "--give-up-after-wall-s", repr(plant_cfg.clock.give_up_after_wall_s)]   # fly: both clocks give up
     if plant_config:
         plant_args += ["--config", plant_config]
     ctrl_cli = ["offboard_ctrl.cli", "--mission", str(mission_path), "--controller", controller,
@@ -428,6 +429,10 @@ def cmd_fly(args) -> int:
     try:
         wind = args.wind or (None if args.plant_config else "light")
         adaptation = args.adaptation or (None if args.controller_config else RECOMMENDED_ADAPTATION)
+        if wind is None:            # the rule is documented; say which wind it picked (README: Default wind)
+            progress(f"fly: wind from {args.plant_config}: turbulence "
+                     f"{load_plant_config(args.plant_config).wind.turbulence} (no --wind given; the packaged "
+                     "flight uses --wind light)")
         res = fly_two_process(args.mission, args.controller, args.clock, wind, args.coupling, args.seed,
                               args.log_dir, args.plant_config, args.controller_config, args.timeout_s, progress,
                               args.lockstep_wait, adaptation, args.activation)

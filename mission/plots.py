@@ -32,8 +32,8 @@ import numpy as np
 
 from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.controllers import CHANNELS
-from offboard_ctrl.mission_files import resolve_mission
-from offboard_ctrl.waypoints import MissionError, MissionPlan
+from vehicle_interface.mission_files import resolve_mission
+from vehicle_interface.waypoints import MissionError, MissionPlan
 from sitl_plant.config import load_plant_config
 
 from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter

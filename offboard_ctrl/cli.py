@@ -31,8 +31,8 @@ from .kinds import ControllerKind
 from .selection import add_rbf_arguments, controller_arg, is_builtin, make_controller
 from .links import SitlActuatorLink
 from .process import EXIT_USAGE, ControllerProcess, LoopOptions, RunLog
-from .mission_files import resolve_mission
-from .waypoints import MissionError
+from vehicle_interface.mission_files import resolve_mission
+from vehicle_interface.waypoints import MissionError
 
 PROG = "offboard-ctrl"
 

@@ -13,7 +13,7 @@ from mission.experiments import load_configs
 from mission.inprocess import train_centres
 from mission.launcher import free_udp_port
 from offboard_ctrl import cli
-from offboard_ctrl.mission_files import resolve_mission
+from vehicle_interface.mission_files import resolve_mission
 from offboard_ctrl.selection import RECOMMENDED_ADAPTATION
 
 pytestmark = pytest.mark.e2e

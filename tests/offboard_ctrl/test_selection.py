@@ -12,7 +12,7 @@ from offboard_ctrl.config import ConfigError, load_controller_config, with_rbf_l
 from offboard_ctrl.controllers import Controller, FeedbackLinearizingController, Reference
 from offboard_ctrl.selection import (RECOMMENDED_ADAPTATION, controller_arg, load_controller_class,
                                      make_controller)
-from offboard_ctrl.waypoints import MissionPlan, Waypoint
+from vehicle_interface.waypoints import MissionPlan, Waypoint
 from vehicle_interface.telemetry import TelemetryFrame
 from vehicle_interface.vehicle import load_vehicle
 
