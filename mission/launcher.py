@@ -33,7 +33,9 @@ from vehicle_interface.vehicle import load_vehicle
 
 from .experiments import weight_growth
 from .inprocess import train_centres, with_turbulence
-from .logs import mission_yaml, read_controller, read_groundtruth
+from sitl_plant.logs import STATUS_FILE, TLOG_FILE, read_status
+
+from .logs import CONTROLLER, GROUNDTRUTH, mission_yaml, read_controller, read_groundtruth
 from .metrics import iae_per_axis
 
 
@@ -175,11 +177,49 @@ def placement(clock: str, wait: str = "auto", cpus=None) -> Placement:
     return Placement("spin", cpus[0], cpus[1], SPIN_WAIT_S)
 
 
-def _supervise(children, timeout_s: float) -> None:
+class FlightProgress:
+    """The progress line of `fly` on a stream: simulated time and real-time factor from the plant's status file
+    (sitl_plant.logs.StatusFile), at most once per `period_s` of wall time; on a terminal one line rewritten in
+    place, elsewhere one line each; `end()` finishes it with a newline."""
+
+    def __init__(self, status_path: Path, duration_s: float, stream, period_s: float = 1.0):
+        self.path, self.duration_s, self.stream, self.period_s = status_path, duration_s, stream, period_s
+        self.tty = hasattr(stream, "isatty") and stream.isatty()
+        self._next = time.monotonic() + period_s
+        self._open = False
+
+    def tick(self):
+        now = time.monotonic()
+        if now < self._next:
+            return
+        self._next = now + self.period_s
+        status = read_status(self.path)
+        if status is None:
+            return
+        sim_s, wall_s = status
+        factor = f"{sim_s / wall_s:.1f}x real time" if wall_s > 0 else "starting"
+        line = f"flight: t={sim_s:.1f} s of {self.duration_s:.1f} s simulated, {factor}"
+        if self.tty:
+            self.stream.write("\r" + line.ljust(60))
+            self._open = True
+        else:
+            self.stream.write(line + "\n")
+        self.stream.flush()
+
+    def end(self):
+        if self._open:
+            self.stream.write("\n")
+            self.stream.flush()
+            self._open = False
+
+
+def _supervise(children, timeout_s: float, tick=None) -> None:
     """Wait for the plant to end the flight (children: controller, plant); LaunchError on a failed child, a
-    plant that outlives the controller by 10 s, or the wall-time limit."""
+    plant that outlives the controller by 10 s, or the wall-time limit. `tick()` is called every 50 ms."""
     deadline = time.monotonic() + timeout_s
     while True:
+        if tick is not None:
+            tick()
         codes = {c.name: c.proc.poll() for c in children}
         for c in children:
             code = codes[c.name]
@@ -204,9 +244,11 @@ def _supervise(children, timeout_s: float) -> None:
 def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lockstep", wind: str | None = None,
                     coupling: str | None = None, seed: int = 1, run_dir: str | None = None,
                     plant_config: str | None = None, controller_config: str | None = None,
-                    timeout_s: float | None = None, progress=None, lockstep_wait: str = "auto") -> dict:
+                    timeout_s: float | None = None, progress=None, lockstep_wait: str = "auto",
+                    tlog_frames: bool = False, flight_progress=None) -> dict:
     """Fly `mission` with the two processes; returns {'experiment', 'controller', 'iae', 'logs', 'wall_time_s',
-    'placement'}. `lockstep_wait`: see placement()."""
+    'placement'}. `lockstep_wait`: see placement(). `tlog_frames`: sitl-plant --tlog-frames.
+    `flight_progress`: a stream for the progress line during the flight (FlightProgress), None for none."""
     where = placement(clock, lockstep_wait)
     t0 = time.monotonic() - process_age_s()            # the command's wall time includes its own start-up
     mission_path = resolve_mission_path(mission)
@@ -239,6 +281,8 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
                   "--duration-s", repr(plan.duration_s), "--listen-port", str(plant_port),
                   "--controller-address", f"127.0.0.1:{ctrl_port}", "--log-dir", str(run / "plant"),
                   "--spin-wait-wall-s", repr(plant_spin_s)]
+    if tlog_frames:
+        plant_args.append("--tlog-frames")
     if plant_config:
         plant_args += ["--config", plant_config]
     ctrl_cli = ["offboard_ctrl.cli", "--mission", str(mission_path), "--controller", controller,
@@ -257,7 +301,13 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
         if progress:
             progress(f"plant pid {children[1].proc.pid} (udp {plant_port}), controller pid "
                      f"{children[0].proc.pid} (udp {ctrl_port}); logs in {run}")
-        _supervise(children, timeout_s)
+        ticker = None if flight_progress is None else \
+            FlightProgress(run / "plant" / STATUS_FILE, plan.duration_s, flight_progress)
+        try:
+            _supervise(children, timeout_s, ticker.tick if ticker else None)
+        finally:
+            if ticker:
+                ticker.end()
         # the controller exits after the final frame; give it a moment, then stop it
         try:
             children[0].proc.wait(timeout=5)
@@ -266,7 +316,7 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
     finally:
         for c in children:
             c.stop()
-    gt_path = run / "plant" / "groundtruth.csv"
+    gt_path = run / "plant" / GROUNDTRUTH
     log = read_groundtruth(gt_path)
     iae = iae_per_axis(log, plan, include_psi=plan.name != "square")
     weights = {}
@@ -285,8 +335,8 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
     return {"experiment": plan.name, "controller": controller, "iae": iae, "weights": weights,
             "wind": plant_cfg.wind.turbulence,
             "coupling": plant_cfg.coupling,
-            "logs": {"run": str(run), "groundtruth": str(gt_path), "telemetry": str(run / "plant" / "telemetry.tlog"),
-                     "controller": str(run / "controller" / "controller.csv"),
+            "logs": {"run": str(run), "groundtruth": str(gt_path), "telemetry": str(run / "plant" / TLOG_FILE),
+                     "controller": str(run / "controller" / CONTROLLER),
                      "plant_output": str(run / "plant.out"), "controller_output": str(run / "controller.out")},
             "placement": {"wait": where.wait, "controller_cpu": where.controller_cpu, "plant_cpu": where.plant_cpu,
                           "spin_wait_s": where.spin_wait_s},
@@ -398,7 +448,7 @@ def cmd_fly(args) -> int:
         wind = args.wind or (None if args.plant_config else "light")
         res = fly_two_process(args.mission, args.controller, args.clock, wind, args.coupling, args.seed,
                               args.log_dir, args.plant_config, args.controller_config, args.timeout_s, progress,
-                              args.lockstep_wait)
+                              args.lockstep_wait, args.tlog_frames, None if args.json else sys.stderr)
     except LaunchError as exc:
         print(f"sitl-mission fly: {exc}", file=sys.stderr)
         return 1
@@ -445,4 +495,6 @@ def register(sub):
     f.add_argument("--lockstep-wait", choices=("auto", "spin", "block"), default="auto",
                    help="lockstep: spin = plant and controller on two CPUs, polling for each other (auto with >= 2 "
                         "CPUs; two busy CPUs for the flight); block = both on one CPU, sleeping")
+    f.add_argument("--tlog-frames", action="store_true",
+                   help="record the 500 Hz control traffic in telemetry.tlog too (sitl-plant --tlog-frames)")
     f.set_defaults(func=cmd_fly)

@@ -1,9 +1,10 @@
 """Flight logs on disk: write an in-process Flight the way the two processes write theirs, and read both.
 
-One flight = one directory holding
-    groundtruth.csv   header sitl_plant.groundtruth.COLUMNS, one row per frame plus the final state, numbers
+One flight = one directory holding (gzip-compressed, vehicle_interface.logformat; the readers also take the
+uncompressed groundtruth.csv / controller.csv of older runs)
+    groundtruth.csv.gz  header sitl_plant.groundtruth.COLUMNS, one row per frame plus the final state, numbers
                       as '%.17g' (what sitl_plant.logs.GroundTruthLog writes: they reload exactly);
-    controller.csv    time_s, then what is known per channel: the in-process writer has ||Theta|| of
+    controller.csv.gz time_s, then what is known per channel: the in-process writer has ||Theta|| of
                       SF-iDOBC only ('<ch>_theta_norm', ch in x, y, z, psi); the controller process
                       (offboard_ctrl.process.RunLog) writes time_s, time_usec, <ch>_d_hat, <ch>_v_nn,
                       <ch>_theta_norm, held, guarded, u_roll .. u_thrust. Readers go by the header.
@@ -25,12 +26,14 @@ import numpy as np
 
 from offboard_ctrl.controllers import CHANNELS
 from offboard_ctrl.mission_files import packaged_mission_path
+from offboard_ctrl.process import CONTROLLER_FILE
 from offboard_ctrl.waypoints import MissionPlan, load_mission
 from sitl_plant.groundtruth import COLUMNS
-from vehicle_interface.logformat import row_format
+from sitl_plant.logs import GROUNDTRUTH_FILE
+from vehicle_interface.logformat import open_log, open_log_read, row_format
 
-GROUNDTRUTH = "groundtruth.csv"
-CONTROLLER = "controller.csv"
+GROUNDTRUTH = GROUNDTRUTH_FILE                  # groundtruth.csv.gz
+CONTROLLER = CONTROLLER_FILE                    # controller.csv.gz
 MISSION = "mission.yaml"
 META = "flight.json"
 
@@ -47,7 +50,7 @@ def flight_dir(root, controller: str, seed: int) -> Path:
 def _write_csv(path: Path, names, columns) -> None:
     arr = np.column_stack([np.asarray(c, dtype=float) for c in columns]) if columns else np.empty((0, 0))
     fmt = row_format("f" * len(names))
-    with open(path, "w", buffering=1 << 20, newline="\n") as fh:
+    with open_log(path) as fh:
         fh.write(",".join(names) + "\n")
         for row in arr:
             fh.write(fmt % tuple(row))
@@ -88,7 +91,15 @@ def write_flight(directory, flight, plan: MissionPlan | None = None, meta: dict 
 
 
 def find_log_file(directory, name: str) -> Path | None:
-    """<dir>/<name>, else the only <dir>/*/<name> (a launcher's run directory); None when absent."""
+    """<dir>/<name>, else the only <dir>/*/<name> (a launcher's run directory); None when absent. A compressed
+    '<log>.csv.gz' name falls back to the uncompressed '<log>.csv' of an older run."""
+    found = _find_one(directory, name)
+    if found is None and name.endswith(".csv.gz"):
+        found = _find_one(directory, name[:-3])
+    return found
+
+
+def _find_one(directory, name: str) -> Path | None:
     d = Path(directory)
     if (d / name).is_file():
         return d / name
@@ -100,16 +111,19 @@ def find_log_file(directory, name: str) -> Path | None:
 
 
 def read_csv(path) -> dict:
-    """A numeric CSV with a header line -> {column: float64 array}."""
+    """A numeric CSV with a header line (plain, or gzip when the name ends in .gz) -> {column: float64 array}."""
     path = Path(path)
-    with open(path) as fh:
-        header = fh.readline().strip()
+    try:
+        with open_log_read(path) as fh:
+            header = fh.readline().strip()
+    except (OSError, EOFError) as exc:       # gzip.BadGzipFile is an OSError
+        raise LogError(f"{path}: cannot read: {exc}") from None
     if not header:
         raise LogError(f"{path}: empty file")
     names = header.split(",")
     try:
         arr = np.loadtxt(path, delimiter=",", skiprows=1, dtype=float, ndmin=2)
-    except ValueError as exc:
+    except (ValueError, OSError, EOFError) as exc:
         raise LogError(f"{path}: not a numeric CSV: {exc}") from None
     if arr.size == 0:
         arr = np.empty((0, len(names)))

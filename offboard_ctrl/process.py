@@ -18,7 +18,7 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
-from vehicle_interface.logformat import row_format
+from vehicle_interface.logformat import open_log, row_format, to_float32
 
 from .codec import MISSION_STATE_COMPLETE, SEVERITY_INFO, SEVERITY_WARNING
 from .controllers import CHANNELS, FeedbackLinearizingController, Reference
@@ -31,6 +31,7 @@ EXIT_USAGE = 2
 EXIT_DEAD_PEER = 3
 
 MONITOR_KEYS = ("d_hat", "v_nn", "theta_norm")
+CONTROLLER_FILE = "controller.csv.gz"
 
 
 @dataclass(frozen=True)
@@ -47,18 +48,20 @@ class LoopOptions:
 
 
 class RunLog:
-    """controller.csv (one row per answered frame, buffered) and summary.json, in `log_dir`."""
+    """controller.csv.gz (one row per answered frame, buffered, gzip) and summary.json, in `log_dir`. Numbers by
+    vehicle_interface.logformat: time %.17g, the monitor (d_hat, v_nn, theta_norm) as diagnostics (6 significant
+    digits), the controls sent exactly as the float32 the wire carries."""
 
     def __init__(self, log_dir: Path):
         self.dir = Path(log_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
-        self._csv = open(self.dir / "controller.csv", "w", buffering=1 << 20)
+        self._csv = open_log(self.dir / CONTROLLER_FILE)
         cols = ["time_s", "time_usec"] + [f"{ch}_{k}" for ch in CHANNELS for k in MONITOR_KEYS] \
             + ["held", "guarded", "u_roll", "u_pitch", "u_yaw", "u_thrust"]
         self._csv.write(",".join(cols) + "\n")
         self._n_monitor = len(CHANNELS) * len(MONITOR_KEYS)
         self._nan_monitor = (math.nan,) * self._n_monitor
-        self._fmt = row_format("fd" + "f" * self._n_monitor + "dd" + "ffff")
+        self._fmt = row_format("fd" + "p" * self._n_monitor + "dd" + "gggg")
 
     def row(self, time_usec: int, monitor, held: bool, guarded: bool, controls) -> None:
         """`monitor`: the controller's log_values() (d_hat, v_nn, theta_norm per channel, MONITOR_KEYS order), or
@@ -67,8 +70,8 @@ class RunLog:
             monitor = [monitor[ch][k] for ch in CHANNELS for k in MONITOR_KEYS] if monitor else ()
         if len(monitor) != self._n_monitor:
             monitor = self._nan_monitor
-        # one %-format (vehicle_interface.logformat): %.17g round-trips floats and numpy scalars, %d of a bool is 0/1
-        self._csv.write(self._fmt % (time_usec * 1e-6, time_usec, *monitor, held, guarded, *controls[:4]))
+        # one %-format (vehicle_interface.logformat; %g converts numpy scalars too), %d of a bool is 0/1
+        self._csv.write(self._fmt % (time_usec * 1e-6, time_usec, *monitor, held, guarded, *to_float32(controls[:4])))
 
     def close(self, summary: dict) -> None:
         if not self._csv.closed:

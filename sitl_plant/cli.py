@@ -3,7 +3,7 @@
     sitl-plant [--config plant.yaml] [--seed N] [--wind none|light|moderate|severe] [--coupling force|matched]
                [--clock lockstep|realtime] [--start-ned N,E,D] [--start-yaw-deg Y] [--duration-s T]
                [--listen-port P] [--controller-address HOST:PORT] [--gcs-address HOST:PORT|none]
-               [--log-dir DIR] [--give-up-after-wall-s S]
+               [--log-dir DIR] [--tlog-wall-clock] [--tlog-frames] [--give-up-after-wall-s S]
     sitl-plant wind --altitude-m H --w20-kt W --airspeed-m-s V --dt S --seconds T --seed N --out FILE.csv
 
 Without --config the packaged default (sitl_plant/data/plant.yaml) is used; flags override its values. A relative
@@ -94,6 +94,10 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--tlog-wall-clock", action="store_true",
                    help="stamp telemetry.tlog in wall-clock time (default: start time + simulated time, so log "
                         "tools show the flight's simulated duration)")
+    p.add_argument("--tlog-frames", action="store_true",
+                   help="also record the per-frame control traffic (HIGHRES_IMU, ODOMETRY, "
+                        "SET_ACTUATOR_CONTROL_TARGET: ~6 MB per 30 s) in telemetry.tlog (default: what a GCS "
+                        "link carries: streams, commands, replies)")
     p.add_argument("--give-up-after-wall-s", type=_positive, metavar="S",
                    help="lockstep: exit 3 after S wall seconds without the controller's answer")
     p.add_argument("--spin-wait-wall-s", type=_finite, metavar="S",
@@ -213,7 +217,8 @@ def run_main(argv) -> int:
     try:
         opts = RunOptions(duration_s=args.duration_s, start_ned_m=args.start_ned, start_yaw_deg=args.start_yaw_deg,
                           log_dir=Path(args.log_dir) if args.log_dir else default_log_dir(),
-                          config_path=args.config, tlog_wall_clock=args.tlog_wall_clock)
+                          config_path=args.config, tlog_wall_clock=args.tlog_wall_clock,
+                          tlog_frames=args.tlog_frames)
         try:
             proc = PlantProcess(cfg, vehicle, opts, transport)
         except (TransportError, OSError) as exc:

@@ -1,6 +1,7 @@
 """The plant's MAVLink link: datagrams in -> setpoints for the clock; telemetry frames, streams, replies out.
 
-`PlantLink(cfg, transport, codec, tlog, vehicle)` decodes a datagram, logs every message in the tlog, filters
+`PlantLink(cfg, transport, codec, tlog, vehicle, tlog_frames)` decodes a datagram, logs its messages in the tlog
+(what a GCS link carries: the telemetry frames and setpoints only with tlog_frames), filters
 setpoints by sender system, group and target (time and finiteness are the clock's business), answers COMMAND_LONG,
 PARAM_* and MISSION_REQUEST_LIST, and sends a frame to the controller in ONE datagram with the streams due at its
 simulated time (the GCS gets the streams). `vehicle` gives the link what it reports and acts on: `armed`,
@@ -20,8 +21,10 @@ from .logs import TlogWriter
 
 
 class PlantLink:
-    def __init__(self, cfg: PlantConfig, transport: Transport, codec: mc.PlantCodec, tlog: TlogWriter, vehicle):
+    def __init__(self, cfg: PlantConfig, transport: Transport, codec: mc.PlantCodec, tlog: TlogWriter, vehicle,
+                 tlog_frames: bool = False):
         self.cfg, self.transport, self.codec, self.tlog, self.vehicle = cfg, transport, codec, tlog, vehicle
+        self.tlog_frames = tlog_frames      # False: no HIGHRES_IMU/ODOMETRY frame, no setpoint in the tlog
         mcfg = cfg.mavlink
         self.sysid = mcfg.system_id
         self.ctrl_sysid = mcfg.controller_system_id
@@ -50,12 +53,16 @@ class PlantLink:
             return ()
         t_us = self.tlog.now_us()
         out = ()
+        frames = self.tlog_frames
         for ev in events:
-            self.tlog.write(ev.raw, t_us)
             if type(ev) is mc.Setpoint:
+                if frames:
+                    self.tlog.write(ev.raw, t_us)
                 if self._from_controller(ev):
                     out = out + (ev,)
-            elif type(ev) is mc.Command:
+                continue
+            self.tlog.write(ev.raw, t_us)
+            if type(ev) is mc.Command:
                 self._on_command(ev, addr)
             elif type(ev) is mc.ParamRequest:
                 self._on_param(ev, addr)
@@ -134,7 +141,7 @@ class PlantLink:
         """A frame's two messages in ONE datagram to the controller (MAVLink allows several per datagram), and
         with `fields`, the stream messages due at its time appended to it: one syscall and one wake-up of the
         controller per frame. The GCS gets the same stream messages, also in one datagram. A re-send (no
-        `fields`) repeats the frame only."""
+        `fields`) repeats the frame only. The tlog gets the streams, the frame only with tlog_frames."""
         t_us = self.tlog.now_us()
         data = frame[0] + frame[1]
         streams = self._due_streams(fields) if fields is not None and fields.time_usec >= self._next_stream_us \
@@ -145,12 +152,14 @@ class PlantLink:
             self.transport.send(data + joined, self.ctrl_addr)
             if self.gcs_addr is not None and self.gcs_addr != self.ctrl_addr:
                 self.transport.send(joined, self.gcs_addr)
-            tlog.write_pair(frame[0], frame[1], t_us)
+            if self.tlog_frames:
+                tlog.write_pair(frame[0], frame[1], t_us)
             for m in streams:
                 tlog.write(m, t_us)
         else:
             self.transport.send(data, self.ctrl_addr)
-            tlog.write_pair(frame[0], frame[1], t_us)
+            if self.tlog_frames:
+                tlog.write_pair(frame[0], frame[1], t_us)
 
     def send_heartbeat(self):
         """A HEARTBEAT (armed state only) to the controller and the GCS: keeps a GCS's link while waiting."""

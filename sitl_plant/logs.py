@@ -1,28 +1,35 @@
-"""The plant's log writers: groundtruth.csv, telemetry.tlog, summary.json (formats: docs/protocol.md, Logs).
+"""The plant's log writers: groundtruth.csv.gz, telemetry.tlog, status, summary.json (formats: docs/protocol.md, Logs).
 
-GroundTruthLog writes sitl_plant.groundtruth.COLUMNS as %.17g (every float64 reloads exactly); TlogWriter writes
-each MAVLink message as an 8-byte big-endian microsecond stamp (simulated time by default) + its raw bytes (MAVProxy/QGC tlog);
-write_json writes a summary dict. No clock decisions and no MAVLink here.
+GroundTruthLog writes sitl_plant.groundtruth.COLUMNS as %.17g (every float64 reloads exactly), gzip-compressed
+(vehicle_interface.logformat); TlogWriter writes each MAVLink message as an 8-byte big-endian microsecond stamp
+(simulated time by default) + its raw bytes (MAVProxy/QGC tlog); StatusFile keeps one line of progress (simulated
+and wall seconds) for a supervisor; write_json writes a summary dict. No clock decisions and no MAVLink here.
 """
 from __future__ import annotations
 
 import json
 import math
+import os
 import struct
 import time
 from pathlib import Path
 
-from vehicle_interface.logformat import row_format
+from vehicle_interface.logformat import open_log, row_format
 
 from .groundtruth import COLUMNS
 
 
+GROUNDTRUTH_FILE = "groundtruth.csv.gz"
+TLOG_FILE = "telemetry.tlog"
+STATUS_FILE = "status"
+
+
 class GroundTruthLog:
-    """CSV with sitl_plant.groundtruth.COLUMNS; %.17g round-trips every float64 exactly."""
+    """CSV with sitl_plant.groundtruth.COLUMNS; %.17g round-trips every float64 exactly; gzip when path ends .gz."""
 
     def __init__(self, path: Path):
         self.path = path
-        self._f = open(path, "w", buffering=1 << 20, newline="\n")
+        self._f = open_log(path)
         self._f.write(",".join(COLUMNS) + "\n")
         self._fmt = row_format("f" * len(COLUMNS))
         self.rows = 0
@@ -61,6 +68,36 @@ class TlogWriter:
     def close(self):
         if not self._f.closed:
             self._f.close()
+
+
+class StatusFile:
+    """One line, rewritten in place: 'sim_time_s wall_time_s' (fixed width, one write each), so a supervisor can
+    show progress while the plant flies (sitl-mission fly). wall_time_s counts from the flight loop's start."""
+
+    WIDTH = 16
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+
+    def write(self, sim_time_s: float, wall_time_s: float):
+        w = self.WIDTH
+        os.pwrite(self._fd, f"{sim_time_s:{w}.3f} {wall_time_s:{w}.3f}\n".encode(), 0)
+
+    def close(self):
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+def read_status(path) -> tuple | None:
+    """(sim_time_s, wall_time_s) of a StatusFile, or None while it is absent, empty or being rewritten."""
+    try:
+        with open(path) as f:
+            sim, wall = (float(v) for v in f.read().split())
+    except (OSError, ValueError):
+        return None
+    return sim, wall
 
 
 def wall_us() -> int:

@@ -28,7 +28,8 @@ from .config import PlantConfig
 from .dynamics import VehicleParams, hover_state
 from .groundtruth import groundtruth_row
 from .link import PlantLink
-from .logs import GroundTruthLog, TlogWriter, latency_ms, sim_stamp_us, wall_us, write_json
+from .logs import (GROUNDTRUTH_FILE, STATUS_FILE, TLOG_FILE, GroundTruthLog, StatusFile, TlogWriter, latency_ms,
+                   sim_stamp_us, wall_us, write_json)
 from .plant import PlantSim
 from .telemetry import fields_from_sensors
 
@@ -44,6 +45,7 @@ class RunOptions:
     log_dir: Path = Path("runs/plant")
     config_path: str | None = None           # for the summary only
     tlog_wall_clock: bool = False            # False: tlog stamps = wall time at start + simulated time
+    tlog_frames: bool = False                # True: the tlog also holds the per-frame control traffic
 
 
 def lockstep_spin_wait_s(clock) -> float:
@@ -73,11 +75,14 @@ class PlantProcess:
         self.n_frames = None if opts.duration_s is None else int(round(opts.duration_s * cfg.frame_rate_hz))
         self.log_dir = Path(opts.log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.gt = GroundTruthLog(self.log_dir / "groundtruth.csv")
-        self.tlog = TlogWriter(self.log_dir / "telemetry.tlog",
+        self.gt = GroundTruthLog(self.log_dir / GROUNDTRUTH_FILE)
+        self.status = StatusFile(self.log_dir / STATUS_FILE)
+        self.status_every_frames = max(1, int(round(cfg.frame_rate_hz)))       # a status line per simulated second
+        self._t0 = time.monotonic()
+        self.tlog = TlogWriter(self.log_dir / TLOG_FILE,
                                wall_us if opts.tlog_wall_clock else sim_stamp_us(self.plant, wall_us()))
         self.summary_path = self.log_dir / "summary.json"
-        self.link = PlantLink(cfg, transport, self.codec, self.tlog, self)
+        self.link = PlantLink(cfg, transport, self.codec, self.tlog, self, tlog_frames=opts.tlog_frames)
         self.clock = PlantClock(cfg.clock, self.link, self.plant, vehicle, self.frame_us, self._say,
                                 lambda: self._stop_signal is not None, self.set_armed,
                                 f"; logs flushed to {self.log_dir}; exit code {EXIT_GAVE_UP}")
@@ -113,7 +118,8 @@ class PlantProcess:
         old = {}
         if threading.current_thread() is threading.main_thread():     # signals can only be caught there
             old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
-        t0 = time.monotonic()
+        t0 = self._t0 = time.monotonic()
+        self.write_status()
         code = EXIT_OK
         try:
             code = self._run_lockstep() if self.cfg.clock.mode == "lockstep" else self._run_realtime()
@@ -133,6 +139,7 @@ class PlantProcess:
         gt_write = self.gt.write
         row = None
         k = 0
+        status_every = next_status = self.status_every_frames
         try:
             while self._stop_signal is None and (n is None or k < n):
                 fields = fields_from_sensors(plant.sensors())        # sense (once per frame)
@@ -151,6 +158,9 @@ class PlantProcess:
                 plant.step_frame()
                 self.step_wall_s += perf() - t
                 k += 1
+                if k >= next_status:
+                    next_status += status_every
+                    self.write_status()
         finally:                                                     # an exception loses no row either
             if row is not None:
                 gt_write(row)
@@ -175,6 +185,7 @@ class PlantProcess:
         clock.last_valid_sim_us = plant.time_us
         t0 = mono()
         k = 0
+        status_every = next_status = self.status_every_frames
         while self._stop_signal is None and (n is None or k < n):
             deadline = t0 + k * period
             clock.serve_until(deadline)                          # receive, decode (until the frame is due)
@@ -198,6 +209,9 @@ class PlantProcess:
             plant.step_frame()
             self.step_wall_s += perf() - t
             k += 1
+            if k >= next_status:
+                next_status += status_every
+                self.write_status()
         self.frames = k
         stopped = self._stop_signal is not None
         if not stopped:
@@ -218,9 +232,14 @@ class PlantProcess:
             fields = fields_from_sensors(self.plant.sensors())
             self.link.send_frame(self.codec.encode_frame(fields), fields)
         self.gt.write(groundtruth_row(self.plant))
+        self.write_status()
         return code
 
     # -- end -------------------------------------------------------------------------------------------------------
+
+    def write_status(self):
+        """The status file's line: simulated time and wall seconds since run() began."""
+        self.status.write(self.plant.time_s, time.monotonic() - self._t0)
 
     def _say(self, text: str):
         print(f"sitl-plant: {text}", file=self.err, flush=True)
@@ -277,6 +296,7 @@ class PlantProcess:
     def _close(self, code: int):
         self.gt.close()
         self.tlog.close()
+        self.status.close()
         write_json(self.summary_path, self.summary(code))
 
     @property

@@ -1,17 +1,78 @@
-"""The one number-formatting rule of every CSV log this project writes (plant, controller, in-process flights).
+"""The one number-formatting and file rule of every CSV log this project writes (plant, controller, in-process).
 
-FLOAT64 ('%.17g') round-trips every float64 exactly (numpy scalars included: %g converts through float(),
-where %r would print numpy 2's 'np.float64(x)'); INT ('%d') for counters, flags and microsecond stamps.
-`row_format(kinds)` builds the %-format of one CSV line from a string of kinds, 'f' (float64) or 'd' (int).
-Readers parse every field as float64. Spec: docs/protocol.md, Logs.
+Kinds of a column, `row_format(kinds)` -> the %-format of one CSV line:
+  'f' FLOAT64 '%.17g': round-trips every float64 exactly (numpy scalars included: %g converts through float(),
+      where %r would print numpy 2's 'np.float64(x)');
+  'g' FLOAT32 '%.9g' of `to_float32(values)`: a value the wire carries as float32, reloads as that float32;
+  'p' DIAGNOSTIC '%.6g': a value logged for plots and checks only (relative rounding <= 5e-7), not reloaded
+      into any computation;
+  'd' INT '%d': counters, flags and microsecond stamps.
+Logs are gzip-compressed (GZIP_LEVEL; reproducible bytes: no name, mtime 0) when the path ends in '.gz':
+`open_log` writes (each row compressed as it is written, so the work is spread over the frames), `open_log_read`
+reads either kind. Readers parse every field as float64. Sizes and the choice: docs/protocol.md, Logs.
 """
 from __future__ import annotations
 
+import gzip
+import io
+import struct
+
 FLOAT64 = "%.17g"
 INT = "%d"
-_BY_KIND = {"f": FLOAT64, "d": INT}
+FLOAT32 = "%.9g"
+DIAGNOSTIC = "%.6g"
+_BY_KIND = {"f": FLOAT64, "g": FLOAT32, "p": DIAGNOSTIC, "d": INT}
+GZIP_LEVEL = 6      # the square's ground truth: 3.29 MB (level 1: 3.55 MB at a quarter of the CPU); docs/protocol.md
 
 
 def row_format(kinds: str) -> str:
     """'ffd' -> '%.17g,%.17g,%d\\n': one CSV line of those kinds."""
     return ",".join(_BY_KIND[k] for k in kinds) + "\n"
+
+
+def to_float32(values) -> tuple:
+    """The float32 values the wire carries for these floats (as Python floats, exactly)."""
+    fmt = f"<{len(values)}f"
+    return struct.unpack(fmt, struct.pack(fmt, *values))
+
+
+def open_log(path):
+    """A text file for one CSV log ('\\n' line ends): gzip (GZIP_LEVEL) when `path` ends in '.gz'."""
+    path = str(path)
+    if not path.endswith(".gz"):
+        return open(path, "w", buffering=1 << 20, newline="\n")
+    raw = open(path, "wb", buffering=1 << 20)
+    gz = gzip.GzipFile(filename="", mode="wb", compresslevel=GZIP_LEVEL, fileobj=raw, mtime=0)
+    return _GzipText(io.TextIOWrapper(gz, newline="\n", write_through=True), raw)
+
+
+class _GzipText:
+    """A TextIOWrapper over gzip whose close() also closes the file underneath."""
+
+    def __init__(self, text, raw):
+        self._text, self._raw = text, raw
+        self.write = text.write
+
+    @property
+    def closed(self) -> bool:
+        return self._raw.closed
+
+    def flush(self):
+        self._text.flush()
+
+    def close(self):
+        if not self._raw.closed:
+            self._text.close()
+            self._raw.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def open_log_read(path):
+    """A text reader of a log written by open_log (gzip or plain, by the name's '.gz')."""
+    path = str(path)
+    return gzip.open(path, "rt", newline="") if path.endswith(".gz") else open(path, newline="")

@@ -1,6 +1,7 @@
 """sitl-mission compare: statistics, pairing (identical wind), the JSON shape, executors, progress, log round trip."""
 from __future__ import annotations
 
+import gzip
 import io
 import json
 import math
@@ -242,7 +243,9 @@ def test_logs_round_trip_exactly(mission_file, configs, tmp_path):
     centres = train_centres(*configs, plan, 5)
     flight = fly(*configs, "SF-iDOBC", plan, 5, centres=centres)
     d = write_flight(tmp_path / "f", flight, plan, {"controller": "SF-iDOBC", "seed": 5})
-    header = (d / "groundtruth.csv").read_text().splitlines()[0]
+    assert (d / "groundtruth.csv.gz").read_bytes()[:2] == b"\x1f\x8b"          # gzip
+    with gzip.open(d / "groundtruth.csv.gz", "rt") as f:
+        header = f.readline().rstrip("\n")
     assert header == ",".join(COLUMNS)
     log = read_groundtruth(d)
     assert list(log) == list(COLUMNS)

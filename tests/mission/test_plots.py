@@ -1,6 +1,7 @@
 """sitl-mission plot, compare --boxplot and report: files written, readable labels, logs of both kinds."""
 from __future__ import annotations
 
+import gzip
 import sys
 
 import numpy as np
@@ -110,13 +111,15 @@ def test_compare_boxplot_option(mission_file, tmp_path, capsys):
 
 
 def test_two_process_logs_are_read_by_header(compared, tmp_path):
-    """The controller process's controller.csv and a run directory with plant/ and ctrl/ sub-directories."""
+    """The controller process's controller.csv and a run directory with plant/ and ctrl/ sub-directories, as
+    the uncompressed groundtruth.csv / controller.csv of an older run (the readers still take them)."""
     _, root = compared
     src = read_groundtruth(flight_dir(root, "SF-iDOBC", 1))
     run = tmp_path / "run"
     (run / "plant").mkdir(parents=True)
     (run / "ctrl").mkdir()
-    (run / "plant" / "groundtruth.csv").write_text((flight_dir(root, "SF-iDOBC", 1) / "groundtruth.csv").read_text())
+    with gzip.open(flight_dir(root, "SF-iDOBC", 1) / "groundtruth.csv.gz", "rt") as f:
+        (run / "plant" / "groundtruth.csv").write_text(f.read())
     cols = ["time_s", "time_usec"] + [f"{ch}_{k}" for ch in ("x", "y", "z", "psi") for k in ("d_hat", "v_nn",
                                                                                            "theta_norm")] \
         + ["held", "guarded", "u_roll", "u_pitch", "u_yaw", "u_thrust"]

@@ -22,8 +22,9 @@ from offboard_ctrl.codec import MavlinkCodec
 from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.controllers import FeedbackLinearizingController, RbfCentres, Reference
 from offboard_ctrl.links import SitlActuatorLink
-from offboard_ctrl.process import ControllerProcess, LoopOptions, RunLog
+from offboard_ctrl.process import CONTROLLER_FILE, ControllerProcess, LoopOptions, RunLog
 from offboard_ctrl.waypoints import load_mission
+from vehicle_interface.logformat import open_log_read
 from vehicle_interface.transport import MemoryTransport
 
 from vehiclepeer import (HOVER_MISSION, REPO, VehiclePeer, f32, frame_datagrams, free_udp_port, pack,
@@ -266,7 +267,7 @@ def test_resent_frame_gets_identical_answer_without_stepping(session):
     assert session.summary["resends_answered"] >= 1
     # the controller was not stepped by the re-send: later answers still equal the in-process controller
     # (test_answers_equal_in_process_controller), and only new frames were logged
-    rows = (session.log_dir / "controller.csv").read_text().splitlines()
+    rows = controller_csv(session.log_dir).splitlines()
     assert len(rows) == 1 + 300
 
 
@@ -316,7 +317,7 @@ def test_sigterm_exits_0_and_writes_logs(session):
     assert session.rc == 0
     s = session.summary
     assert "SIGTERM" in s["exit_reason"] and s["exit_code"] == 0
-    header, *rows = (session.log_dir / "controller.csv").read_text().splitlines()
+    header, *rows = controller_csv(session.log_dir).splitlines()
     cols = header.split(",")
     for c in ("time_s", "x_d_hat", "z_v_nn", "psi_theta_norm", "held", "guarded"):
         assert c in cols
@@ -535,3 +536,8 @@ def test_bad_vehicle_address_is_a_usage_error(text):
     with pytest.raises(UsageError, match="--vehicle-address must be HOST:PORT"):
         vehicle_address(text)
     assert vehicle_address("127.0.0.1:14560") == ("127.0.0.1", 14560) and vehicle_address(None) is None
+
+
+def controller_csv(log_dir) -> str:
+    with open_log_read(log_dir / CONTROLLER_FILE) as f:
+        return f.read()

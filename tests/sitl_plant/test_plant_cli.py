@@ -16,6 +16,8 @@ from sitl_plant.cli import WIND_COLUMNS, default_drag_n_s_m, sample_wind
 from sitl_plant.config import default_path
 from vehicle_interface.vehicle import packaged_vehicle_path
 from sitl_plant.groundtruth import COLUMNS
+from sitl_plant.logs import GROUNDTRUTH_FILE
+from vehicle_interface.logformat import open_log_read
 from sitl_plant import wind as dryden
 
 pytestmark = pytest.mark.e2e    # every test here runs the sitl-plant command
@@ -120,8 +122,9 @@ def test_default_log_dir_start_pose_and_a_vehicle_beside_the_config(tmp_path):
     assert proc.returncode == 0, err
     runs = list((work / "runs").iterdir())
     assert len(runs) == 1 and runs[0].name.startswith("plant-") and runs[0].name.endswith("Z")
-    assert f"groundtruth: runs/{runs[0].name}/groundtruth.csv" in out
-    lines = (runs[0] / "groundtruth.csv").read_text().splitlines()
+    assert f"groundtruth: runs/{runs[0].name}/{GROUNDTRUTH_FILE}" in out
+    with open_log_read(runs[0] / GROUNDTRUTH_FILE) as f:
+        lines = f.read().splitlines()
     assert len(lines) == 1 + 10 + 1
     row = dict(zip(COLUMNS, map(float, lines[1].split(","))))
     assert (row["pos_n_m"], row["pos_e_m"], row["pos_d_m"]) == (-1.0, 2.0, -3.0)

@@ -14,10 +14,12 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_plant.config import load_plant_config
 from sitl_plant.groundtruth import COLUMNS, groundtruth_row
+from sitl_plant.logs import GROUNDTRUTH_FILE
 from sitl_plant.plant import PlantSim
 from sitl_plant.process import EXIT_GAVE_UP, EXIT_OK, PlantProcess, RunOptions, start_state
 from sitl_plant.telemetry import fields_from_sensors
 from vehicle_interface.actuators import ActuatorSetpoint
+from vehicle_interface.logformat import open_log_read
 from vehicle_interface.transport import MemoryTransport
 from vehicle_interface.vehicle import load_vehicle
 
@@ -107,7 +109,7 @@ def test_lockstep_over_memory_equals_the_in_process_loop(tmp_path):
         want.append(fmt % groundtruth_row(plant))
         plant.step_frame()
     want.append(fmt % groundtruth_row(plant))
-    assert (tmp_path / "groundtruth.csv").read_text() == "".join(want)
+    assert gt_text(tmp_path) == "".join(want)
     assert s["setpoints"]["accepted"] == 150 and s["resends"] == 0
     assert max(ctrl.seen) == 150 * 2000                            # the final frame at t_N was sent too
     assert s["run"]["listen_port"] == PLANT_ADDR[1]
@@ -143,7 +145,7 @@ def test_bad_setpoints_are_counted_and_the_previous_one_held(tmp_path):
     assert s["malformed_datagrams"] == 1 and ign["wrong_system"] == 1 and ign["wrong_group"] == 1
     assert ign["wrong_target"] == 1 and ign["stale_time"] == 1
     assert s["setpoints"]["rejected_nonfinite"] == 1 and s["setpoints"]["accepted"] == 50 - 1
-    rows = (tmp_path / "groundtruth.csv").read_text().splitlines()[1:]
+    rows = gt_text(tmp_path).splitlines()[1:]
     thrust = [float(r.split(",")[COLUMNS.index("thrust_n")]) for r in rows]
     assert thrust[8] == thrust[7] != thrust[6] and max(thrust) < 0.5 * VEHICLE.max_thrust_n
 
@@ -155,7 +157,7 @@ def test_resend_then_give_up_with_logs_flushed(tmp_path):
     assert "giving up: no setpoint from the controller (system 2, frames sent to 127.0.0.1:14540)" in err
     assert "waiting for controller at t=0.020 s" in err
     assert s["resends"] >= 5 and ctrl.seen[10 * 2000] >= 5                   # the same frame, again
-    assert len((tmp_path / "groundtruth.csv").read_text().splitlines()) == 1 + 11
+    assert len(gt_text(tmp_path).splitlines()) == 1 + 11
 
 def test_link_answers_arm_params_and_mission_to_the_sender(tmp_path):
     plant_t, ctrl_t = MemoryTransport.pair(PLANT_ADDR, CTRL_ADDR)
@@ -201,3 +203,8 @@ def test_realtime_over_memory_latencies_then_failsafe(tmp_path):
     assert s["latency_ms"]["count"] >= 90 and s["missed_frames"] >= 90
     assert s["failsafe"]["entries"] == 1 and 0.24 <= s["failsafe"]["first_entry_t_s"] <= 0.26
     assert "failsafe at t=" in err and s["failsafe"]["frames"] > 0
+
+
+def gt_text(log_dir):
+    with open_log_read(log_dir / GROUNDTRUTH_FILE) as f:
+        return f.read()

@@ -15,10 +15,12 @@ from mavpeer import MavPeer, f32, free_udp_port, start_plant, stop_process
 from sitl_plant import codec as mc
 from sitl_plant.config import load_plant_config
 from sitl_plant.groundtruth import COLUMNS, groundtruth_row
+from sitl_plant.logs import GROUNDTRUTH_FILE
 from sitl_plant.plant import PlantSim
 from sitl_plant.process import start_state
 from sitl_plant.telemetry import TelemetryFields, fields_from_sensors
 from vehicle_interface.actuators import ActuatorSetpoint
+from vehicle_interface.logformat import open_log_read
 from vehicle_interface.transport import parse_address
 from vehicle_interface.vehicle import load_vehicle
 
@@ -33,8 +35,13 @@ I_THRUST = COLUMNS.index("thrust_n")
 I_TIME = COLUMNS.index("time_s")
 
 
+def read_text(path):
+    with open_log_read(path) as f:
+        return f.read()
+
+
 def read_csv(path):
-    lines = path.read_text().splitlines()
+    lines = read_text(path).splitlines()
     assert tuple(lines[0].split(",")) == COLUMNS
     return [[float(x) for x in line.split(",")] for line in lines[1:]]
 
@@ -81,9 +88,10 @@ def gcs():
 
 @pytest.fixture(scope="module")
 def hover_run(tmp_mod, gcs):
-    """0.5 s lockstep, no wind, the peer answers every frame with hover thrust; a GCS peer listens."""
+    """0.5 s lockstep, no wind, the peer answers every frame with hover thrust; a GCS peer listens; the tlog
+    records the per-frame control traffic too (--tlog-frames)."""
     peer = MavPeer()
-    return run_plant(tmp_mod, "hover", ["--duration-s", "0.5", "--gcs-address", gcs.address],
+    return run_plant(tmp_mod, "hover", ["--duration-s", "0.5", "--gcs-address", gcs.address, "--tlog-frames"],
                      lambda f: peer.hover_controls, peer=peer)
 
 
@@ -104,7 +112,7 @@ def test_lockstep_short_run_logs(hover_run):
     code, out, err, log_dir, peer = hover_run
     assert code == 0, err
     n = int(round(0.5 * CFG.frame_rate_hz))
-    rows = read_csv(log_dir / "groundtruth.csv")
+    rows = read_csv(log_dir / GROUNDTRUTH_FILE)
     assert len(rows) == n + 1                         # one per stepped frame + the final state
     times = [r[I_TIME] for r in rows]
     steps = {round(b - a, 12) for a, b in zip(times, times[1:])}
@@ -214,12 +222,12 @@ def test_parse_address():
 def test_two_runs_with_one_seed_are_byte_identical(light_runs):
     (c1, _, e1, d1, _), (c2, _, e2, d2, _) = light_runs
     assert c1 == 0 and c2 == 0, (e1, e2)
-    a, b = (d1 / "groundtruth.csv").read_bytes(), (d2 / "groundtruth.csv").read_bytes()
+    a, b = (d1 / GROUNDTRUTH_FILE).read_bytes(), (d2 / GROUNDTRUTH_FILE).read_bytes()
     assert a == b
     sleeping, polling = summary(d1)["lockstep_wait"], summary(d2)["lockstep_wait"]
     assert sleeping["spin_wait_wall_s"] == 0.0 and sleeping["answers_while_polling"] == 0
     assert polling["spin_wait_wall_s"] == 0.002 and polling["answers_while_polling"] > 0
-    gust = [r[COLUMNS.index("gust_u_m_s")] for r in read_csv(d1 / "groundtruth.csv")]
+    gust = [r[COLUMNS.index("gust_u_m_s")] for r in read_csv(d1 / GROUNDTRUTH_FILE)]
     assert len(set(gust)) > 100                        # the wind is really on
 
 
@@ -236,7 +244,7 @@ def test_lockstep_log_equals_the_in_process_loop(light_runs):
         rows.append(groundtruth_row(plant))
         plant.step_frame()
     rows.append(groundtruth_row(plant))
-    got = read_csv(log_dir / "groundtruth.csv")
+    got = read_csv(log_dir / GROUNDTRUTH_FILE)
     assert len(got) == len(rows)
     for k, (g, r) in enumerate(zip(got, rows)):
         assert g == [float(x) for x in r], f"row {k} differs"
@@ -259,7 +267,7 @@ def test_lost_answer_is_survived_by_the_resend(tmp_path, hover_run):
     assert s["resends"] >= 2 and s["exit_reason"] == "duration"
     assert peer.stats.resent_frames_seen >= 2
     # the resent frame is the same bytes, so the result is the clean run's, to the byte
-    assert (log_dir / "groundtruth.csv").read_bytes() == (hover_run[3] / "groundtruth.csv").read_bytes()
+    assert (log_dir / GROUNDTRUTH_FILE).read_bytes() == (hover_run[3] / GROUNDTRUTH_FILE).read_bytes()
 
 
 def test_waiting_diagnostic_then_give_up_with_logs_flushed(tmp_path):
@@ -273,7 +281,7 @@ def test_waiting_diagnostic_then_give_up_with_logs_flushed(tmp_path):
     s = summary(log_dir)
     assert s["exit_reason"] == "gave_up" and s["exit_code"] == 3 and s["frames"] == 20
     assert s["resends"] >= 10                                     # every 50 ms of wall time
-    assert len(read_csv(log_dir / "groundtruth.csv")) == 21
+    assert len(read_csv(log_dir / GROUNDTRUTH_FILE)) == 21
     assert (log_dir / "telemetry.tlog").stat().st_size > 0
     assert "summary: " in out
 
@@ -310,7 +318,7 @@ def test_malformed_wrong_sysid_nan_and_stale_setpoints_are_counted_and_ignored(t
     assert ign["stale_time"] >= 1
     assert s["setpoints"]["rejected_nonfinite"] == 2
     assert s["setpoints"]["accepted"] == s["frames"] - 2 == 100 - 2
-    rows = read_csv(log_dir / "groundtruth.csv")
+    rows = read_csv(log_dir / GROUNDTRUTH_FILE)
     assert len(rows) == 101
     thrust = [r[I_THRUST] for r in rows]
     assert thrust[20] == thrust[21] == thrust[19]                       # the previous setpoint is held
@@ -355,7 +363,7 @@ def test_arm_disarm_and_the_gcs_handshake(tmp_path):
     hb_disarmed = peer.of_type("HEARTBEAT")[-1]                           # the one asked for at frame 15
     assert not hb_disarmed.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     assert hb_disarmed.system_status == mavlink.MAV_STATE_STANDBY
-    thrust = [r[I_THRUST] for r in read_csv(log_dir / "groundtruth.csv")]
+    thrust = [r[I_THRUST] for r in read_csv(log_dir / GROUNDTRUTH_FILE)]
     hover_n = f32(HOVER) * VEHICLE.max_thrust_n
     assert thrust[:10] == [hover_n] * 10
     assert thrust[10:30] == [0.0] * 20                                    # disarmed: zero thrust
@@ -382,9 +390,9 @@ def test_sigterm_stops_with_exit_0_and_flushed_logs(tmp_path):
     assert proc.returncode == 0, err
     s = summary(tmp_path / "term")
     assert s["exit_reason"] == "signal" and s["signal"] == signal.SIGTERM
-    rows = read_csv(tmp_path / "term" / "groundtruth.csv")
+    rows = read_csv(tmp_path / "term" / GROUNDTRUTH_FILE)
     assert s["frames"] >= 100 and len(rows) == s["frames"] + 1
-    assert (tmp_path / "term" / "groundtruth.csv").read_text().endswith("\n")
+    assert read_text(tmp_path / "term" / GROUNDTRUTH_FILE).endswith("\n")
     assert "groundtruth: " in out
 
 
@@ -411,7 +419,7 @@ def test_realtime_latency_figures_and_failsafe(tmp_path):
     assert fs["touchdown_disarm_t_s"] is not None and fs["touchdown_disarm_t_s"] < 2.95
     assert s["armed_at_exit"] is False
     assert err.count("failsafe at t=") == 1 and "disarmed" in err
-    rows = read_csv(log_dir / "groundtruth.csv")
+    rows = read_csv(log_dir / GROUNDTRUTH_FILE)
     i_vd, i_d = COLUMNS.index("vel_d_m_s"), COLUMNS.index("pos_d_m")
     k_fs = int(round(fs["first_entry_t_s"] / FRAME_S))
     assert max(r[i_vd] for r in rows[k_fs:]) > 0.3                         # it descends
@@ -480,6 +488,27 @@ def test_codec_global_position_is_flat_earth_around_home():
     assert (m.vx, m.vy, m.vz) == (100, -200, 50) and m.hdg == 27000 and m.time_boot_ms == 2000
     nan = TelemetryFields(0, (math.nan,) * 3, (math.nan,) * 3, (1, 0, 0, 0), (0, 0, 0), (0, 0, 0), (math.nan,) * 3)
     assert codec.global_position_int(nan)                                  # a diverged state does not crash
+
+
+def tlog_counts(path) -> dict:
+    mlog = mavutil.mavlink_connection(str(path))
+    counts = {}
+    while (m := mlog.recv_match()) is not None:
+        counts[m.get_type()] = counts.get(m.get_type(), 0) + 1
+    return counts
+
+
+def test_default_tlog_holds_what_the_gcs_link_carries(light_runs, hover_run):
+    """Without --tlog-frames: the streams and the controller's other messages, no 500 Hz frame or setpoint."""
+    log_dir = light_runs[0][3]
+    counts = tlog_counts(log_dir / "telemetry.tlog")
+    assert not {"ODOMETRY", "HIGHRES_IMU", "SET_ACTUATOR_CONTROL_TARGET"} & set(counts)
+    assert counts["ATTITUDE"] == int(0.5 * CFG.mavlink.attitude_rate_hz) + 1 and counts["HEARTBEAT"] >= 1
+    assert counts["LOCAL_POSITION_NED"] == counts["GLOBAL_POSITION_INT"] == counts["ATTITUDE"]
+    assert summary(log_dir)["tlog_messages"] == sum(counts.values())
+    frames = tlog_counts(hover_run[3] / "telemetry.tlog")      # the same flight length with --tlog-frames
+    assert {k: frames[k] for k in STREAMS} == {k: counts[k] for k in STREAMS}
+    assert frames["ODOMETRY"] > 250
 
 
 def test_tlog_record_format(hover_run):
