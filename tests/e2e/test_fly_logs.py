@@ -2,6 +2,7 @@
 score and leave readable logs (the robust laws' controller.csv once held numpy reprs), results.json, sizes."""
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -49,6 +50,7 @@ def test_every_law_and_activation_flies_and_its_logs_read(adaptation, activation
                    "--clock", clock, "--log-dir", str(run), "--lockstep-wait", "block", "--json"], tmp_path)
     assert out.returncode == 0, out.stderr
     assert "Traceback" not in out.stderr
+    assert "flight: t=" not in out.stderr                     # --json: no progress line
     iae = json.loads(out.stdout)["tiny-hover"]["SF-iDOBC"]["iae_mean"]
     assert set(iae) == {"x", "y", "z", "psi"} and all(np.isfinite(v) for v in iae.values())
     gt = read_groundtruth(run)
@@ -62,7 +64,8 @@ def test_every_law_and_activation_flies_and_its_logs_read(adaptation, activation
 
 def test_results_json_holds_scores_end_state_configs_and_provenance(mission_file, tmp_path):
     run = tmp_path / "run"
-    out = fly_cli([str(mission_file), "--controller", "SF-DOBC", "--log-dir", str(run), "--seed", "4"], tmp_path)
+    out = fly_cli([str(mission_file), "--controller", "SF-DOBC", "--log-dir", str(run), "--seed", "4",
+                   "--tlog-frames"], tmp_path)
     assert out.returncode == 0, out.stderr
     res = json.loads((run / "results.json").read_text())
     gt = read_groundtruth(run)
@@ -90,3 +93,31 @@ def test_results_json_holds_scores_end_state_configs_and_provenance(mission_file
     while (msg := mlog.recv_match()) is not None:
         stamps.append(msg._timestamp)
     assert stamps == sorted(stamps) and max(stamps) - min(stamps) == pytest.approx(1.0, abs=0.003)
+    plant = json.loads((run / "plant" / "summary.json").read_text())     # --tlog-frames: every frame is there
+    mlog = mavutil.mavlink_connection(str(run / "plant" / "telemetry.tlog"))
+    odometry = 0
+    while mlog.recv_match(type="ODOMETRY") is not None:
+        odometry += 1
+    assert odometry == plant["frames"] + 1 + plant["resends"]
+
+
+PROGRESS = re.compile(r"^flight: t=(\d+\.\d) s of 31\.0 s simulated, (\d+\.\d)x real time$")
+
+
+def test_the_square_writes_under_5_mb_and_shows_progress(tmp_path):
+    """The Quick start's flight (31 s square, SF-iDOBC): the whole run folder under 5 MB (issue 12), the tlog
+    without the 500 Hz frames; a progress line about once a wall second on stderr, simulated time rising."""
+    run = tmp_path / "run"
+    out = fly_cli(["square", "--log-dir", str(run), "--lockstep-wait", "block"], tmp_path)
+    assert out.returncode == 0, out.stderr
+    sizes = {str(p.relative_to(run)): p.stat().st_size for p in run.rglob("*") if p.is_file()}
+    assert sum(sizes.values()) < 5_000_000, sizes
+    assert sizes["plant/telemetry.tlog"] < 500_000                        # the GCS link: 50 Hz streams
+    assert len(read_groundtruth(run)["time_s"]) == 15501
+    progress = [m for line in out.stderr.splitlines() if (m := PROGRESS.match(line))]
+    flight_s = json.loads((run / "results.json").read_text())["flight_wall_s"]
+    assert len(progress) >= min(3, int(flight_s) - 1), out.stderr
+    times = [float(m[1]) for m in progress]
+    assert times == sorted(times) and 0 < times[-1] <= 31.0
+    assert all(float(m[2]) > 0 for m in progress)
+    assert out.stderr.endswith("\n")
