@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_plant.config import load_plant_config
 from sitl_plant.groundtruth import COLUMNS, groundtruth_row
-from sitl_plant.logs import GROUNDTRUTH_FILE
+from sitl_plant.logs import GROUNDTRUTH_FILE, STATUS_FILE, read_status
 from sitl_plant.plant import PlantSim
 from sitl_plant.process import EXIT_GAVE_UP, EXIT_OK, PlantProcess, RunOptions, start_state
 from sitl_plant.telemetry import fields_from_sensors
@@ -113,6 +113,8 @@ def test_lockstep_over_memory_equals_the_in_process_loop(tmp_path):
     assert s["setpoints"]["accepted"] == 150 and s["resends"] == 0
     assert max(ctrl.seen) == 150 * 2000                            # the final frame at t_N was sent too
     assert s["run"]["listen_port"] == PLANT_ADDR[1]
+    sim_s, wall_s = read_status(tmp_path / STATUS_FILE)           # the status line at the end: t_N, the wall
+    assert sim_s == 0.3 and 0 < wall_s <= s["wall_time_s"] + 5e-4  # time of the run so far (3 decimals)
 
 def test_bad_setpoints_are_counted_and_the_previous_one_held(tmp_path):
     ctrl_box = {}
