@@ -293,6 +293,7 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
         ctrl_cli += ["--config", controller_config]
     if timeout_s is None:
         timeout_s = 120.0 + (3.0 if clock == "realtime" else 1.0) * plan.duration_s
+    (run / "plant" / STATUS_FILE).unlink(missing_ok=True)        # a reused run folder: no stale progress
     children = []
     try:
         children.append(_start("controller", ctrl_cli, run, where.controller_cpu))
