@@ -6,6 +6,7 @@ import json
 import math
 import signal
 import struct
+import time
 
 import pytest
 from pymavlink import mavutil
@@ -98,10 +99,16 @@ def hover_run(tmp_mod, gcs):
 @pytest.fixture(scope="module")
 def light_runs(tmp_mod):
     """Two 0.5 s runs in light turbulence, seed 7, time-varying setpoints; the second polls for its answers
-    (clock.spin_wait_wall_s) instead of sleeping at once: waiting differently must change nothing."""
+    (clock.spin_wait_wall_s) instead of sleeping at once: waiting differently must change nothing. Its peer
+    answers after 0.5 ms, as a real controller computes, so the answers arrive while the plant polls (this peer
+    answers faster than the plant compresses its ground-truth row: without the delay it would never poll)."""
     args = ["--duration-s", "0.5", "--wind", "light", "--seed", "7"]
+
+    def computing(f):
+        time.sleep(0.0005)
+        return varying_controls(f.time_usec)
     return [run_plant(tmp_mod, f"light{i}", args + ["--spin-wait-wall-s", "0" if i == 0 else "0.002"],
-                      lambda f: varying_controls(f.time_usec)) for i in range(2)]
+                      (lambda f: varying_controls(f.time_usec)) if i == 0 else computing) for i in range(2)]
 
 
 # ---------------------------------------------------------------------------------------------------------------
