@@ -418,7 +418,7 @@ def add_parser(sub):
     p = sub.add_parser("plot", help="figures from flight logs (wind, trajectory, position, heading, weights)",
                        description=__doc__.split("\n\n")[0] + "\n\n" + __doc__.split("\n\n")[1],
                        formatter_class=HelpFormatter, epilog=RELATIVE_PATHS)
-    p.add_argument("log_dirs", nargs="+", metavar="LOG_DIR", help="directories with groundtruth.csv")
+    p.add_argument("log_dirs", nargs="+", metavar="LOG_DIR", help="directories with groundtruth.csv.gz (or an older groundtruth.csv)")
     p.add_argument("--labels", default=None, help="comma-separated legend labels, one per LOG_DIR "
                                                   "(default: the controller names in the logs)")
     p.add_argument("--out", default="plots", help="output directory, relative to the current folder (default ./plots)")

@@ -12,6 +12,7 @@ import pytest
 from mission.experiments import load_configs
 from mission.inprocess import train_centres
 from mission.launcher import free_udp_port
+from sitl_plant.logs import GROUNDTRUTH_FILE
 from offboard_ctrl import cli
 from vehicle_interface.mission_files import resolve_mission
 from offboard_ctrl.selection import RECOMMENDED_ADAPTATION
@@ -36,7 +37,7 @@ def test_the_pymavlink_example_flies_the_plant_alone(tmp_path):
     assert out.returncode == 0, out.stderr
     altitude = float(out.stdout.split("altitude")[1].split()[0])
     assert altitude == pytest.approx(3.0, abs=0.05)             # climbed from 2 m to the script's 3 m
-    assert (tmp_path / "log" / "groundtruth.csv").stat().st_size > 0
+    assert (tmp_path / "log" / GROUNDTRUTH_FILE).stat().st_size > 0
 
 
 def test_a_users_controller_flies_the_two_processes(mission_file, tmp_path):

@@ -17,7 +17,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from mavpeer import REPO, free_udp_port, stop_process
 from sitl_plant.config import default_path
 from sitl_plant.groundtruth import COLUMNS
+from sitl_plant.logs import GROUNDTRUTH_FILE
 from vehicle_interface.frames import ned_from_zup
+from vehicle_interface.logformat import open_log_read
 from vehicle_interface.mission_files import resolve_mission
 
 pytestmark = pytest.mark.e2e
@@ -68,8 +70,8 @@ def test_realtime_plant_waits_starts_at_the_mission_and_ends_the_controller(tmp_
     summary = json.loads((tmp_path / "ctrl" / "summary.json").read_text())
     assert summary["exit_reason"].startswith("vehicle ended the run") and summary["exit_code"] == 0
     plan = resolve_mission("hover")
-    row = dict(zip(COLUMNS, map(float, (tmp_path / "plant" / "groundtruth.csv").read_text().splitlines()[1]
-                                .split(","))))
+    with open_log_read(tmp_path / "plant" / GROUNDTRUTH_FILE) as fh:
+        row = dict(zip(COLUMNS, map(float, fh.read().splitlines()[1].split(","))))
     n, e, d = ned_from_zup(plan.start_pos_m)
     assert (row["pos_n_m"], row["pos_e_m"], row["pos_d_m"]) == (1.0, 1.0, -2.0) == (n, e, d)
     assert row["yaw_rad"] == pytest.approx(-math.pi / 4) == -plan.start_yaw_rad
