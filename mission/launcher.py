@@ -154,14 +154,31 @@ class Placement:
 SPIN_MIN_IDLE_CPUS = 1.5    # auto spins only with this many CPUs' worth idle (README: "How a lockstep pair waits")
 
 
-def busy_cpus(cpus) -> float:
-    """CPUs' worth of other work on `cpus` now: the 1-minute load average scaled to our share of the machine
-    (0.0 where the OS has no load average)."""
+BUSY_WINDOW_S = 0.2         # how long busy_cpus() watches the machine
+
+
+def _cpu_times():
+    """(total, idle + iowait) jiffies of all CPUs, from the first line of /proc/stat."""
+    with open("/proc/stat") as fh:
+        values = [int(v) for v in fh.readline().split()[1:9]]
+    return sum(values), values[3] + values[4]
+
+
+def busy_cpus(cpus, window_s: float = BUSY_WINDOW_S) -> float:
+    """CPUs' worth of other work now, scaled to our share of the machine (`cpus`): the busy fraction of all CPUs
+    over `window_s` from /proc/stat (Linux), else the 1-minute load average (which lags a minute), else 0.0."""
+    n = os.cpu_count() or 1
     try:
-        load = os.getloadavg()[0]
-    except (AttributeError, OSError):
-        return 0.0
-    return load * len(cpus) / max(os.cpu_count() or 1, len(cpus))
+        total0, idle0 = _cpu_times()
+        time.sleep(window_s)
+        total1, idle1 = _cpu_times()
+        load = n * (1.0 - (idle1 - idle0) / max(total1 - total0, 1))
+    except (OSError, ValueError, IndexError):
+        try:
+            load = os.getloadavg()[0]
+        except (AttributeError, OSError):
+            return 0.0
+    return max(0.0, load) * len(cpus) / max(n, len(cpus))
 
 
 def placement(clock: str, wait: str = "auto", cpus=None, load: float | None = None) -> Placement:

@@ -24,7 +24,35 @@ def test_an_explicit_choice_ignores_the_load():
     assert placement("realtime", "auto", {0, 1}, load=8.0).wait == "free"
 
 
-def test_the_load_is_measured_when_not_given(monkeypatch):
+def _stat(busy_fraction):
+    """A /proc/stat reader whose CPUs were `busy_fraction` busy between two reads (100 jiffies apart)."""
+    calls = []
+
+    def cpu_times():
+        calls.append(1)
+        n = len(calls)
+        return 100 * n, 100 * n * (1.0 - busy_fraction)
+    return cpu_times
+
+
+def test_the_load_is_the_busy_share_of_the_cpus_over_a_short_window(monkeypatch):
+    monkeypatch.setattr(launcher, "_cpu_times", _stat(0.75))
+    monkeypatch.setattr(launcher.os, "cpu_count", lambda: 2)
+    assert busy_cpus({0, 1}, window_s=0.0) == pytest.approx(1.5)     # 75 % of two CPUs: 0.5 idle -> block
+    monkeypatch.setattr(launcher, "_cpu_times", _stat(0.75))
+    assert placement("lockstep", "auto", {0, 1}).wait == "block"
+    monkeypatch.setattr(launcher, "_cpu_times", _stat(0.1))
+    assert placement("lockstep", "auto", {0, 1}).wait == "spin"
+
+
+def test_the_real_proc_stat_gives_a_share_of_our_cpus():
+    assert 0.0 <= busy_cpus({0, 1}, window_s=0.05) <= 2.0 + 1e-9
+
+
+def test_without_proc_stat_the_load_average_is_used(monkeypatch):
+    def no_proc_stat():
+        raise OSError("no /proc/stat")
+    monkeypatch.setattr(launcher, "_cpu_times", no_proc_stat)
     monkeypatch.setattr(launcher.os, "getloadavg", lambda: (2.0, 0.0, 0.0))
     monkeypatch.setattr(launcher.os, "cpu_count", lambda: 4)
     assert busy_cpus({0, 1}) == pytest.approx(1.0)         # half the machine's load falls on our two CPUs
@@ -36,5 +64,6 @@ def test_the_load_is_measured_when_not_given(monkeypatch):
 def test_no_load_average_counts_as_idle(monkeypatch):
     def missing():
         raise OSError("no load average")
+    monkeypatch.setattr(launcher, "_cpu_times", missing)
     monkeypatch.setattr(launcher.os, "getloadavg", missing)
     assert busy_cpus({0, 1}) == 0.0
