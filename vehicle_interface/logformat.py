@@ -8,13 +8,13 @@ Kinds of a column, `row_format(kinds)` -> the %-format of one CSV line:
       into any computation;
   'd' INT '%d': counters, flags and microsecond stamps.
 Logs are gzip-compressed (GZIP_LEVEL; reproducible bytes: no name, mtime 0) when the path ends in '.gz':
-`open_log` writes (each row compressed as it is written, so the work is spread over the frames), `open_log_read`
-reads either kind. Readers parse every field as float64. Sizes and the choice: docs/protocol.md, Logs.
+`open_log` writes plain rows during the flight and compresses the file when it is closed (off the lockstep
+path; a killed run leaves the plain file), `open_log_read` reads either kind. Readers parse every field as float64. Sizes and the choice: docs/protocol.md, Logs.
 """
 from __future__ import annotations
 
 import gzip
-import io
+import os
 import struct
 
 FLOAT64 = "%.17g"
@@ -37,33 +37,42 @@ def to_float32(values) -> tuple:
 
 
 def open_log(path):
-    """A text file for one CSV log ('\\n' line ends): gzip (GZIP_LEVEL) when `path` ends in '.gz'."""
+    """A text file for one CSV log ('\\n' line ends). A path ending in '.gz' is written as plain text beside it
+    (the name without '.gz') and compressed into `path` when closed (GZIP_LEVEL): rows cost what plain rows cost
+    during the flight, and a killed run leaves the plain file, which the readers take."""
     path = str(path)
     if not path.endswith(".gz"):
         return open(path, "w", buffering=1 << 20, newline="\n")
-    raw = open(path, "wb", buffering=1 << 20)
-    gz = gzip.GzipFile(filename="", mode="wb", compresslevel=GZIP_LEVEL, fileobj=raw, mtime=0)
-    return _GzipText(io.TextIOWrapper(gz, newline="\n", write_through=True), raw)
+    return _CompressOnClose(path)
 
 
-class _GzipText:
-    """A TextIOWrapper over gzip whose close() also closes the file underneath."""
+class _CompressOnClose:
+    """Plain text to `path[:-3]` while open; close() compresses it into `path` (reproducible bytes) and
+    removes the plain file."""
 
-    def __init__(self, text, raw):
-        self._text, self._raw = text, raw
-        self.write = text.write
+    CHUNK = 1 << 20
+
+    def __init__(self, path: str):
+        self.path, self.plain_path = path, path[:-3]
+        self._f = open(self.plain_path, "w", buffering=1 << 20, newline="\n")
+        self.write = self._f.write
 
     @property
     def closed(self) -> bool:
-        return self._raw.closed
+        return self._f.closed
 
     def flush(self):
-        self._text.flush()
+        self._f.flush()
 
     def close(self):
-        if not self._raw.closed:
-            self._text.close()
-            self._raw.close()
+        if self._f.closed:
+            return
+        self._f.close()
+        with open(self.plain_path, "rb") as src, open(self.path, "wb") as raw, \
+                gzip.GzipFile(filename="", mode="wb", compresslevel=GZIP_LEVEL, fileobj=raw, mtime=0) as gz:
+            for chunk in iter(lambda: src.read(self.CHUNK), b""):
+                gz.write(chunk)
+        os.remove(self.plain_path)
 
     def __enter__(self):
         return self
