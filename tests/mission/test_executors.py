@@ -6,7 +6,9 @@ import contextlib
 import io
 import json
 
+import distributed          # the test extra installs dask[distributed] and ray (.ci/run)
 import pytest
+import ray
 
 from mission.cli import main
 
@@ -40,7 +42,6 @@ def _same(a, b):
 
 @pytest.mark.e2e
 def test_dask_on_a_local_cluster_equals_the_process_pool(mission_file, by_process, capsys):
-    distributed = pytest.importorskip("distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as lc:
         a = _compare(capsys, mission_file, "--executor", "dask", "--address", lc.scheduler_address)
     _same(a, by_process)
@@ -48,13 +49,11 @@ def test_dask_on_a_local_cluster_equals_the_process_pool(mission_file, by_proces
 
 @pytest.mark.e2e
 def test_dask_without_an_address_starts_its_own_cluster(mission_file, by_process, capsys):
-    pytest.importorskip("distributed")
     _same(_compare(capsys, mission_file, "--executor", "dask"), by_process)
 
 
 @pytest.mark.e2e
 def test_ray_locally_equals_the_process_pool(mission_file, by_process, capsys):
-    ray = pytest.importorskip("ray")
     a = _compare(capsys, mission_file, "--executor", "ray")
     assert not ray.is_initialized()          # the executor's shutdown ends the local instance it started
     _same(a, by_process)

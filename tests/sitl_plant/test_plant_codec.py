@@ -7,7 +7,6 @@ import math
 import random
 import struct
 
-import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_plant import codec as mc
@@ -18,7 +17,6 @@ from sitl_plant.telemetry import TelemetryFields
 CFG = load_plant_config()
 NAN, INF = float("nan"), float("inf")
 
-pytestmark = pytest.mark.skipif(m2.crc16 is None, reason="fastcrc not installed: pymavlink packs everything")
 
 
 def _float(rng):
@@ -137,3 +135,9 @@ def test_setpoint_fast_decoder_equals_pymavlink():
     body = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 3, 2, 191, 139, 0) + payload
     long = body + struct.pack("<H", m2.crc16(bytes((168,)), m2.crc16(body[1:], 0xFFFF)))
     assert codec.decode(long)[0].time_usec == 5 and _same(codec.decode(long), _setpoint_reference(long))
+
+
+def test_the_fast_path_is_available():
+    """pymavlink requires fastcrc, so the fast path is always there on a supported install; these tests must not
+    pass by finding it missing."""
+    assert m2.crc16 is not None

@@ -12,7 +12,6 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from vehicle_interface import mavlink2 as m2
 
-pytestmark = pytest.mark.skipif(m2.crc16 is None, reason="fastcrc not installed: pymavlink does everything")
 
 CLASSES = (mavlink.MAVLink_highres_imu_message, mavlink.MAVLink_odometry_message, mavlink.MAVLink_attitude_message,
            mavlink.MAVLink_attitude_quaternion_message, mavlink.MAVLink_local_position_ned_message,
@@ -141,3 +140,9 @@ def test_pymavlink_does_it_all_without_the_c_crc(monkeypatch):
     att = mavlink.MAVLink_attitude_message(10, 0.1, 0.2, 0.3, 0.0, 0.0, 0.0).pack(mav)
     (got,), ok = dec.decode(att)
     assert ok and isinstance(got[3], mavlink.MAVLink_attitude_message)
+
+
+def test_the_fast_path_is_available():
+    """pymavlink requires fastcrc, so the fast path is always there on a supported install; these tests must not
+    pass by finding it missing."""
+    assert m2.crc16 is not None
