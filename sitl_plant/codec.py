@@ -15,7 +15,9 @@ from pymavlink.dialects.v20 import common as mavlink
 from vehicle_interface.geo import FlatEarth
 from vehicle_interface.mavlink2 import FastMessage, Mavlink2Decoder, fast_packing
 
+from . import mission_protocol as mp
 from .config import MavlinkConfig
+from .parameters import ParamValue
 from .telemetry import TelemetryFields
 
 _NAN = float("nan")
@@ -85,6 +87,8 @@ class ParamRequest(NamedTuple):
     param_id: str
     param_index: int
     raw: bytes
+    param_value: float = _NAN     # "set": the wire float (decode with parameters.ParamStore.set_wire)
+    param_type: int = 0           # "set": the MAV_PARAM_TYPE the sender gave
 
 
 class MissionRequest(NamedTuple):
@@ -140,6 +144,7 @@ class PlantCodec:
             mavlink.MAVLINK_MSG_ID_PARAM_SET: self._param_set,
             mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: self._mission_list,
         }
+        self._dispatch.update(_SERVICE_DECODERS)     # parameters and mission protocol: the section at the end
 
     # -- encoding --------------------------------------------------------------------------------------------------
 
@@ -310,7 +315,7 @@ class PlantCodec:
     @staticmethod
     def _param_set(m, src, comp, raw):
         return ParamRequest("set", src, comp, m.target_system, _param_name(m.param_id), -1,
-                            raw)
+                            raw, m.param_value, m.param_type)
 
     @staticmethod
     def _mission_list(m, src, comp, raw):
@@ -329,3 +334,95 @@ def _scaled_int(x: float, scale: float, lo: int, hi: int) -> int:
     if v != v:
         return 0
     return lo if v <= lo else hi if v >= hi else int(round(v))
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Services: PARAM_VALUE from parameters.ParamValue, the mission protocol's records (sitl_plant.mission_protocol)
+# to and from bytes. Encoders take the record and the codec (its sequence number and identity).
+# ---------------------------------------------------------------------------------------------------------------
+
+PARAM_ENCODING_CAPABILITY = {"bytewise": mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+                             "cast": mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST}
+
+
+def encode_param_value(codec: PlantCodec, rec: ParamValue) -> bytes:
+    """PARAM_VALUE of a parameters.ParamValue (its value already the wire float)."""
+    return codec._pack(mavlink.MAVLink_param_value_message(rec.param_id.encode("ascii"), rec.value, rec.param_type,
+                                                           rec.param_count, rec.param_index))
+
+
+def _mission_item_message(rec: mp.MissionItemMsg):
+    it = rec.item
+    if rec.int_variant:
+        return mavlink.MAVLink_mission_item_int_message(
+            rec.target_system, rec.target_component, it.seq, it.frame, it.command, it.current, it.autocontinue,
+            it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, it.mission_type)
+    x, y = mp.float_xy(it)
+    return mavlink.MAVLink_mission_item_message(
+        rec.target_system, rec.target_component, it.seq, it.frame, it.command, it.current, it.autocontinue,
+        it.param1, it.param2, it.param3, it.param4, x, y, it.z, it.mission_type)
+
+
+def _mission_request_message(rec: mp.MissionRequestItem):
+    cls = mavlink.MAVLink_mission_request_int_message if rec.int_variant else mavlink.MAVLink_mission_request_message
+    return cls(rec.target_system, rec.target_component, rec.seq, rec.mission_type)
+
+
+_MISSION_ENCODERS = {
+    mp.MissionCount: lambda r: mavlink.MAVLink_mission_count_message(r.target_system, r.target_component, r.count,
+                                                                     r.mission_type),
+    mp.MissionRequestItem: _mission_request_message,
+    mp.MissionItemMsg: _mission_item_message,
+    mp.MissionAck: lambda r: mavlink.MAVLink_mission_ack_message(r.target_system, r.target_component, r.result,
+                                                                 r.mission_type),
+    mp.MissionCurrent: lambda r: mavlink.MAVLink_mission_current_message(r.seq, r.total, r.mission_state, 0),
+    mp.MissionItemReached: lambda r: mavlink.MAVLink_mission_item_reached_message(r.seq),
+    mp.MissionClearAll: lambda r: mavlink.MAVLink_mission_clear_all_message(r.target_system, r.target_component,
+                                                                           r.mission_type),
+    mp.MissionSetCurrent: lambda r: mavlink.MAVLink_mission_set_current_message(r.target_system, r.target_component,
+                                                                               r.seq),
+}
+
+
+def encode_mission(codec: PlantCodec, rec) -> bytes:
+    """The bytes of one mission_protocol record (MissionCount, MissionRequestItem, MissionItemMsg, MissionAck,
+    MissionCurrent, MissionItemReached, ...)."""
+    return codec._pack(_MISSION_ENCODERS[type(rec)](rec))
+
+
+def _decode_count(m, src, comp, raw):
+    return mp.MissionCount(src, comp, m.target_system, m.target_component, m.count, m.mission_type, raw)
+
+
+def _decode_request(int_variant: bool):
+    def decode(m, src, comp, raw):
+        return mp.MissionRequestItem(src, comp, m.target_system, m.target_component, m.seq, m.mission_type,
+                                     int_variant, raw)
+    return decode
+
+
+def _decode_item_int(m, src, comp, raw):
+    it = mp.MissionItem(m.seq, m.frame, m.command, m.current, m.autocontinue, m.param1, m.param2, m.param3,
+                        m.param4, m.x, m.y, m.z, m.mission_type)
+    return mp.MissionItemMsg(src, comp, m.target_system, m.target_component, it, True, raw)
+
+
+def _decode_item_float(m, src, comp, raw):
+    it = mp.item_from_float(m.seq, m.frame, m.command, m.current, m.autocontinue, m.param1, m.param2, m.param3,
+                            m.param4, m.x, m.y, m.z, m.mission_type)
+    return mp.MissionItemMsg(src, comp, m.target_system, m.target_component, it, False, raw)
+
+
+_SERVICE_DECODERS = {
+    mavlink.MAVLINK_MSG_ID_MISSION_COUNT: _decode_count,
+    mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT: _decode_request(True),
+    mavlink.MAVLINK_MSG_ID_MISSION_REQUEST: _decode_request(False),
+    mavlink.MAVLINK_MSG_ID_MISSION_ITEM_INT: _decode_item_int,
+    mavlink.MAVLINK_MSG_ID_MISSION_ITEM: _decode_item_float,
+    mavlink.MAVLINK_MSG_ID_MISSION_ACK: lambda m, src, comp, raw: mp.MissionAck(
+        src, comp, m.target_system, m.target_component, m.type, m.mission_type, raw),
+    mavlink.MAVLINK_MSG_ID_MISSION_CLEAR_ALL: lambda m, src, comp, raw: mp.MissionClearAll(
+        src, comp, m.target_system, m.target_component, m.mission_type, raw),
+    mavlink.MAVLINK_MSG_ID_MISSION_SET_CURRENT: lambda m, src, comp, raw: mp.MissionSetCurrent(
+        src, comp, m.target_system, m.target_component, m.seq, raw),
+}

@@ -10,7 +10,7 @@ and `wind.state.force_zup_n` is then its aerodynamic + test force. `sensors` sam
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -49,10 +49,8 @@ class WindModel:
     def __init__(self, cfg: WindConfig, altitude_m: float, rng: np.random.Generator):
         self.cfg = cfg
         self.params = dryden_params_for(cfg, cfg.altitude_m if cfg.altitude_m is not None else altitude_m)
-        to_rad = math.radians(cfg.mean_from_deg + 180.0)
-        self._u_dir_ned = (math.cos(to_rad), math.sin(to_rad))
-        mean_ned = (cfg.mean_speed_m_s * self._u_dir_ned[0], cfg.mean_speed_m_s * self._u_dir_ned[1], 0.0)
-        self.mean_zup_m_s = zup_from_ned(mean_ned)
+        self._rng = rng
+        self._set_mean(cfg)
         self._const_zup = zup_from_ned(cfg.constant_force_ned_n)
         self._sine_zup = zup_from_ned(cfg.sine_force_amplitude_ned_n)
         self._omega = 2.0 * math.pi * cfg.sine_force_frequency_hz
@@ -63,9 +61,35 @@ class WindModel:
         else:
             self._noise, fstate, gust = None, None, (0.0, 0.0, 0.0)
         self._mean_advection = cfg.advection == "mean_wind"
-        self._mean_airspeed = max(cfg.mean_speed_m_s, cfg.airspeed_floor_m_s)
         self.state = WindState(fstate, gust, (0.0, 0.0, 0.0))
         self.state.force_zup_n = self.force(gust, 0.0)
+
+    def _set_mean(self, cfg: WindConfig):
+        """Mean wind of cfg (speed, direction it blows FROM), kept as a NED unit vector and a z-up velocity."""
+        to_rad = math.radians(cfg.mean_from_deg + 180.0)
+        self._u_dir_ned = (math.cos(to_rad), math.sin(to_rad))
+        mean_ned = (cfg.mean_speed_m_s * self._u_dir_ned[0], cfg.mean_speed_m_s * self._u_dir_ned[1], 0.0)
+        self.mean_zup_m_s = zup_from_ned(mean_ned)
+        self._mean_airspeed = max(cfg.mean_speed_m_s, cfg.airspeed_floor_m_s)
+
+    def set_mean(self, speed_m_s: float, from_deg: float):
+        """A new mean wind at run time; the gust state carries on (the force updates at the next advance)."""
+        self.cfg = replace(self.cfg, mean_speed_m_s=float(speed_m_s), mean_from_deg=float(from_deg))
+        self._set_mean(self.cfg)
+
+    def set_turbulence(self, level: str, altitude_m: float):
+        """A new turbulence preset (none | light | moderate | severe) at run time: the Dryden parameters at
+        `altitude_m` (the config's altitude_m if set) and a fresh filter state drawn from the same stream."""
+        cfg = self.cfg = replace(self.cfg, turbulence=level, w20_kt=None)
+        self.params = dryden_params_for(cfg, cfg.altitude_m if cfg.altitude_m is not None else altitude_m)
+        st = self.state
+        if self.params is None:
+            self._noise, st.filter_state, st.gust_uvw_m_s = None, None, (0.0, 0.0, 0.0)
+            return
+        if self._noise is None:
+            self._noise = dryden.DrydenNoiseStream(self._rng)
+        st.filter_state = dryden.dryden_initial_state(self.params, self._rng)
+        st.gust_uvw_m_s = dryden.dryden_gust(st.filter_state, self.params)
 
     def wind_zup_m_s(self, gust_uvw):
         """Mean wind + gust, world z-up (gust u along the mean wind, v to its right, w down)."""
@@ -200,6 +224,22 @@ class PlantSim:
         self.time_us += self._dt_us
         w.advance(m.vel_zup_m_s, dt, self.time_s)
         w.state.force_zup_n = m.hold_air(w, self.time_s)
+
+    def set_wind(self, speed_m_s: float, from_deg: float, turbulence: str | None = None):
+        """Mean wind (m/s, direction it blows FROM, deg) and optionally the turbulence preset, at run time
+        (SIM_WIND_*); a changed preset re-creates the Dryden parameters at the current height. The force on the
+        vehicle is updated now."""
+        w = self.wind
+        w.set_mean(speed_m_s, from_deg)
+        if turbulence is not None and turbulence != w.cfg.turbulence:
+            w.set_turbulence(turbulence, self.model.state[2])
+        w.state.force_zup_n = w.force(w.state.gust_uvw_m_s, self.time_s)
+        w.state.force_zup_n = self.model.hold_air(w, self.time_s)
+
+    def set_imu_noise(self, accel_std_m_s2: float, gyro_std_rad_s: float):
+        """IMU white-noise standard deviations at run time (SIM_ACC_NOISE, SIM_GYR_NOISE)."""
+        self.cfg = replace(self.cfg, imu=replace(self.cfg.imu, accel_noise_std_m_s2=float(accel_std_m_s2),
+                                                 gyro_noise_std_rad_s=float(gyro_std_rad_s)))
 
     def step_frame(self):
         for _ in range(self.cfg.physics_steps_per_frame):
