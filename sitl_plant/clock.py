@@ -1,6 +1,7 @@
 """The plant's clock: when a frame is stepped and with which setpoint (rules: docs/protocol.md, Clocks).
 
-Lockstep: `await_answer(time_usec, frame)` waits for the setpoint stamped time_usec, re-sends the frame after
+Lockstep: `await_answer(time_usec, frame)` waits for the setpoint stamped time_usec (before the first answer
+the link streams the initial state to the GCS in wall time, `boot_streams`), re-sends the frame after
 resend_after_wall_s, gives up after give_up_after_wall_s (None; inf: never), and returns its controls or HELD (non-finite:
 keep the previous setpoint). Realtime: `serve_until(deadline)` serves the link until a wall-clock deadline,
 recording latencies and the latest valid setpoint; `realtime_inputs(timeout_us)` applies it, or flies the
@@ -20,6 +21,10 @@ HELD = object()           # lockstep: the frame's answer was rejected, keep the 
 RING = 256                # realtime: frames remembered for latency matching
 
 
+def _ignore_target(_record):
+    """The default consumer of offboard setpoint records (the link has counted them): none acts on them."""
+
+
 class PlantClock:
     def __init__(self, clock_cfg, link, plant, vehicle_params, frame_us: int, say, stopped, set_armed,
                  give_up_note: str = ""):
@@ -32,6 +37,8 @@ class PlantClock:
         self.latencies = []
         self.wait_wall_s = 0.0
         self.gave_up = False
+        self.booting = True                    # no answer yet: the link streams the initial state in wall time
+        self.on_target = _ignore_target        # SET_ATTITUDE_TARGET / SET_POSITION_TARGET_LOCAL_NED records
         self.missed_frames = 0
         self.clock_slips = 0
         # realtime state
@@ -62,6 +69,7 @@ class PlantClock:
                 t_rx = mono()
                 answer = self._answer_in(batch, time_usec)
                 if answer is not None:
+                    self.booting = False
                     self.wait_wall_s += t_rx - t_sent
                     self.latencies.append(t_rx - t_sent)
                     if mc.controls_finite(answer.controls):
@@ -71,7 +79,11 @@ class PlantClock:
                     return HELD
                 batch = ()
             else:
-                timeout = min(last_send + resend, t_sent + give_up) - mono()
+                wake = min(last_send + resend, t_sent + give_up)
+                if self.booting:
+                    boot_due = link.boot_streams(mono())
+                    wake = boot_due if boot_due < wake else wake
+                timeout = wake - mono()
                 batch = link.recv(timeout if timeout > 0.0 else 0.0)
                 if batch:
                     continue
@@ -89,7 +101,8 @@ class PlantClock:
                 self.resends += 1
                 last_send = now
             if now >= next_notice:
-                link.send_heartbeat()
+                if not self.booting:                   # booting, the HEARTBEAT stream keeps a GCS's link
+                    link.send_heartbeat()
                 next_notice = now + 1.0
                 if give_up != math.inf:
                     self._say(f"waiting for controller at t={time_usec * 1e-6:.3f} s (no setpoint for {waited:.1f} s)")
@@ -102,7 +115,9 @@ class PlantClock:
         answer = None
         for data, addr in batch:
             for sp in link.handle_datagram(data, addr):
-                if answer is None and sp.time_usec == time_usec:
+                if type(sp) is not mc.Setpoint:
+                    self.on_target(sp)
+                elif answer is None and sp.time_usec == time_usec:
                     answer = sp
                 else:
                     link.ignored["stale_time"] += 1
@@ -144,6 +159,9 @@ class PlantClock:
             self.missed_frames += 1
 
     def _realtime_setpoint(self, sp, t_rx: float):
+        if type(sp) is not mc.Setpoint:
+            self.on_target(sp)
+            return
         i = (sp.time_usec // self.frame_us) % RING if self.frame_us else 0
         if self.ring_t[i] == sp.time_usec and not self.ring_ok[i]:
             self.ring_ok[i] = True

@@ -23,8 +23,6 @@ _COV_UNKNOWN = [_NAN] + [0.0] * 20
 
 SENSORS_PRESENT = mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
 HIGHRES_IMU_ACCEL_GYRO = 0b111111
-AUTOPILOT_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                          | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT)
 
 # Read-only parameters a GCS gets for PARAM_REQUEST_LIST (names <= 16 characters).
 PARAM_NAMES = ("SIM_FRAME_HZ", "SIM_PHYS_HZ", "SIM_CTRL_SYSID")
@@ -75,6 +73,7 @@ class Command(NamedTuple):
     target_system: int
     target_component: int
     raw: bytes
+    frame: int | None = None    # COMMAND_INT: its MAV_FRAME (params[4:6] are then x, y as integers, params[6] z)
 
 
 class ParamRequest(NamedTuple):
@@ -109,7 +108,273 @@ def controls_finite(controls) -> bool:
     return isfinite(controls[0]) and isfinite(controls[1]) and isfinite(controls[2]) and isfinite(controls[3])
 
 
-class PlantCodec:
+# ---------------------------------------------------------------------------------------------------------------
+# The vehicle's wire (issue 9): the streams a GCS needs, COMMAND_INT, offboard setpoints, SET_MODE, and the
+# controller's status messages the plant relays to the GCS. Spec: docs/protocol.md, "Streams and replies".
+# ---------------------------------------------------------------------------------------------------------------
+
+GENERIC_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                        | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+# a dialect that obeys offboard attitude/position setpoints adds these (and its PARAM_ENCODE_* bit)
+OFFBOARD_CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+                         | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED)
+
+STATUSTEXT_CHUNK_CHARS = 50
+GPS_SATELLITES = 12             # a healthy simulated 3D fix: satellites, HDOP/VDOP and accuracies
+GPS_HDOP, GPS_VDOP = 0.7, 1.0
+GPS_H_ACC_MM, GPS_V_ACC_MM, GPS_VEL_ACC_MM_S = 300, 500, 100
+UINT16_UNKNOWN = 65535
+
+ATTITUDE_TARGET_RATES_IGNORE = 0b111        # body roll, pitch, yaw rate bits (1, 2, 4)
+ATTITUDE_TARGET_THRUST_BODY_SET = 32
+ATTITUDE_TARGET_THROTTLE_IGNORE = 64
+ATTITUDE_TARGET_ATTITUDE_IGNORE = 128
+POSITION_TARGET_POS_IGNORE = 0b111
+POSITION_TARGET_VEL_IGNORE = 0b111 << 3
+POSITION_TARGET_ACC_IGNORE = 0b111 << 6
+POSITION_TARGET_FORCE_SET = 512
+POSITION_TARGET_YAW_IGNORE = 1024
+POSITION_TARGET_YAW_RATE_IGNORE = 2048
+
+
+class BatteryState(NamedTuple):
+    """What `vehicle.battery()` returns when a battery is modelled (None: no battery)."""
+    voltage_v: float
+    current_a: float            # < 0: not measured
+    remaining_pct: int          # 0..100, -1: not estimated
+    consumed_mah: float         # < 0: not measured
+
+
+class SetAttitudeTarget(NamedTuple):
+    """SET_ATTITUDE_TARGET: q_wxyz body FRD -> NED, body rates FRD, thrust 0..1 (thrust_body_frd_01 None when
+    the dialect's message has no thrust_body); the type_mask bits say which fields to ignore."""
+    sysid: int
+    compid: int
+    time_boot_ms: int
+    target_system: int
+    target_component: int
+    type_mask: int
+    q_wxyz: tuple
+    body_rate_frd_rad_s: tuple
+    thrust_01: float
+    thrust_body_frd_01: tuple | None
+    raw: bytes
+
+    @property
+    def rates_ignored(self) -> bool:
+        return self.type_mask & ATTITUDE_TARGET_RATES_IGNORE == ATTITUDE_TARGET_RATES_IGNORE
+
+    @property
+    def attitude_ignored(self) -> bool:
+        return bool(self.type_mask & ATTITUDE_TARGET_ATTITUDE_IGNORE)
+
+    @property
+    def thrust_ignored(self) -> bool:
+        return bool(self.type_mask & ATTITUDE_TARGET_THROTTLE_IGNORE)
+
+
+class SetPositionTargetLocal(NamedTuple):
+    """SET_POSITION_TARGET_LOCAL_NED in `frame` (a MAV_FRAME); the type_mask bits say which fields to ignore."""
+    sysid: int
+    compid: int
+    time_boot_ms: int
+    target_system: int
+    target_component: int
+    frame: int
+    type_mask: int
+    pos_ned_m: tuple
+    vel_ned_m_s: tuple
+    acc_ned_m_s2: tuple
+    yaw_rad: float
+    yaw_rate_rad_s: float
+    raw: bytes
+
+    @property
+    def pos_ignored(self) -> bool:
+        return self.type_mask & POSITION_TARGET_POS_IGNORE == POSITION_TARGET_POS_IGNORE
+
+    @property
+    def vel_ignored(self) -> bool:
+        return self.type_mask & POSITION_TARGET_VEL_IGNORE == POSITION_TARGET_VEL_IGNORE
+
+    @property
+    def acc_ignored(self) -> bool:
+        return self.type_mask & POSITION_TARGET_ACC_IGNORE == POSITION_TARGET_ACC_IGNORE
+
+    @property
+    def yaw_ignored(self) -> bool:
+        return bool(self.type_mask & POSITION_TARGET_YAW_IGNORE)
+
+    @property
+    def yaw_rate_ignored(self) -> bool:
+        return bool(self.type_mask & POSITION_TARGET_YAW_RATE_IGNORE)
+
+
+class SetMode(NamedTuple):
+    sysid: int
+    compid: int
+    target_system: int
+    base_mode: int
+    custom_mode: int
+    raw: bytes
+
+
+class StatusText(NamedTuple):
+    sysid: int
+    compid: int
+    severity: int
+    text: str
+    id: int
+    chunk_seq: int
+    raw: bytes
+
+
+class MissionCurrent(NamedTuple):
+    sysid: int
+    compid: int
+    seq: int
+    total: int
+    mission_state: int
+    raw: bytes
+
+
+class Heartbeat(NamedTuple):
+    sysid: int
+    compid: int
+    type: int
+    autopilot: int
+    base_mode: int
+    custom_mode: int
+    system_status: int
+    raw: bytes
+
+
+SETPOINT_RECORDS = (SetAttitudeTarget, SetPositionTargetLocal)      # returned by the link like Setpoint
+RELAYED_RECORDS = (StatusText, MissionCurrent, Heartbeat)           # the controller's, forwarded to the GCS
+
+
+def _set_attitude_target(m, src, comp, raw):
+    tb = getattr(m, "thrust_body", None)
+    return SetAttitudeTarget(src, comp, m.time_boot_ms, m.target_system, m.target_component, m.type_mask,
+                             tuple(m.q), (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate), m.thrust,
+                             tuple(tb) if tb is not None else None, raw)
+
+
+def _set_position_target(m, src, comp, raw):
+    return SetPositionTargetLocal(src, comp, m.time_boot_ms, m.target_system, m.target_component,
+                                  m.coordinate_frame, m.type_mask, (m.x, m.y, m.z), (m.vx, m.vy, m.vz),
+                                  (m.afx, m.afy, m.afz), m.yaw, m.yaw_rate, raw)
+
+
+def _command_int(m, src, comp, raw):
+    return Command(src, comp, m.command, (m.param1, m.param2, m.param3, m.param4, m.x, m.y, m.z),
+                   m.target_system, m.target_component, raw, m.frame)
+
+
+def _set_mode(m, src, comp, raw):
+    return SetMode(src, comp, m.target_system, m.base_mode, m.custom_mode, raw)
+
+
+def _statustext(m, src, comp, raw):
+    return StatusText(src, comp, m.severity, _param_name(m.text), m.id, m.chunk_seq, raw)
+
+
+def _mission_current(m, src, comp, raw):
+    return MissionCurrent(src, comp, m.seq, m.total, m.mission_state, raw)
+
+
+def _heartbeat(m, src, comp, raw):
+    return Heartbeat(src, comp, m.type, m.autopilot, m.base_mode, m.custom_mode, m.system_status, raw)
+
+
+WIRE_DECODERS = {
+    mavlink.MAVLINK_MSG_ID_SET_ATTITUDE_TARGET: _set_attitude_target,
+    mavlink.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: _set_position_target,
+    mavlink.MAVLINK_MSG_ID_COMMAND_INT: _command_int,
+    mavlink.MAVLINK_MSG_ID_SET_MODE: _set_mode,
+    mavlink.MAVLINK_MSG_ID_STATUSTEXT: _statustext,
+    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: _mission_current,
+    mavlink.MAVLINK_MSG_ID_HEARTBEAT: _heartbeat,
+}
+
+
+def statustext_chunks(text: str) -> list:
+    """`text` as ASCII in 50-byte STATUSTEXT chunks (common.xml: a chunk shorter than 50 ends the text; a text
+    of a whole number of chunks gets an empty last chunk)."""
+    data = text.encode("ascii", "replace")
+    n = STATUSTEXT_CHUNK_CHARS
+    chunks = [data[i:i + n] for i in range(0, len(data), n)] or [b""]
+    if len(chunks) > 1 and len(chunks[-1]) == n:
+        chunks.append(b"")
+    return chunks
+
+
+class _VehicleWireEncoders:
+    """PlantCodec's encoders for the vehicle's streams and replies (mixed into PlantCodec; rare messages:
+    pymavlink packs them)."""
+
+    def gps_raw_int(self, f: TelemetryFields) -> bytes:
+        """A 3D fix at the simulated position (flat earth around home), stamped with the simulated time."""
+        lat, lon, alt = self._geo.global_from_ned(*f.pos_ned_m)
+        vn, ve, _ = f.vel_ned_m_s
+        speed = math.hypot(vn, ve)
+        cog = round(math.degrees(math.atan2(ve, vn)) * 100.0) % 36000 if speed >= 0.01 else UINT16_UNKNOWN
+        alt_mm = _scaled_int(alt, 1000.0, -2**31, 2**31 - 1)
+        return self._pack(mavlink.MAVLink_gps_raw_int_message(
+            f.time_usec, mavlink.GPS_FIX_TYPE_3D_FIX, _scaled_int(lat, 1e7, -900000000, 900000000),
+            _scaled_int(lon, 1e7, -1800000000, 1800000000), alt_mm, round(GPS_HDOP * 100), round(GPS_VDOP * 100),
+            _scaled_int(speed, 100.0, 0, UINT16_UNKNOWN - 1), cog, GPS_SATELLITES, alt_mm, GPS_H_ACC_MM,
+            GPS_V_ACC_MM, GPS_VEL_ACC_MM_S, 0, 0))
+
+    def home_position(self, time_usec: int = 0) -> bytes:
+        """The configured home: the local NED origin, level."""
+        c = self.cfg
+        return self._pack(mavlink.MAVLink_home_position_message(
+            _scaled_int(c.home_lat_deg, 1e7, -900000000, 900000000),
+            _scaled_int(c.home_lon_deg, 1e7, -1800000000, 1800000000),
+            _scaled_int(c.home_alt_m, 1000.0, -2**31, 2**31 - 1), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0],
+            0.0, 0.0, 0.0, time_usec))
+
+    def extended_sys_state(self, landed_state: int,
+                           vtol_state: int = mavlink.MAV_VTOL_STATE_UNDEFINED) -> bytes:
+        return self._pack(mavlink.MAVLink_extended_sys_state_message(vtol_state, landed_state))
+
+    def battery_status(self, b: BatteryState) -> bytes:
+        """One cell group at b.voltage_v (voltages[0], mV; the others UINT16_MAX), current cA, consumed mAh."""
+        return self._pack(mavlink.MAVLink_battery_status_message(
+            0, mavlink.MAV_BATTERY_FUNCTION_ALL, mavlink.MAV_BATTERY_TYPE_LIPO, 32767,
+            [_scaled_int(b.voltage_v, 1000.0, 0, UINT16_UNKNOWN - 1)] + [UINT16_UNKNOWN] * 9,
+            _scaled_int(b.current_a, 100.0, -1, 32767) if b.current_a >= 0 else -1,
+            _scaled_int(b.consumed_mah, 1.0, -1, 2**31 - 1) if b.consumed_mah >= 0 else -1, -1,
+            int(b.remaining_pct)))
+
+    def sys_status_battery(self, healthy: bool, b: BatteryState | None) -> bytes:
+        """SYS_STATUS; with a battery its voltage (mV), current (cA), remaining (%) and the battery sensor bit."""
+        if b is None:
+            return self.sys_status(healthy)
+        present = SENSORS_PRESENT | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+        health = present if healthy else 0
+        return self._pack(mavlink.MAVLink_sys_status_message(
+            present, present, health, 0, _scaled_int(b.voltage_v, 1000.0, 0, UINT16_UNKNOWN - 1),
+            _scaled_int(b.current_a, 100.0, -1, 32767) if b.current_a >= 0 else -1, int(b.remaining_pct),
+            0, 0, 0, 0, 0, 0))
+
+    def statustexts(self, text: str, severity: int = mavlink.MAV_SEVERITY_NOTICE) -> list:
+        """STATUSTEXT messages of `text`: one (id 0) up to 50 characters, else chunks with one id (1..65535) and
+        chunk_seq 0, 1, ... (common.xml STATUSTEXT)."""
+        chunks = statustext_chunks(text)
+        if len(chunks) == 1:
+            return [self._pack(mavlink.MAVLink_statustext_message(severity, chunks[0], 0, 0))]
+        self._statustext_id = self._statustext_id % 65535 + 1
+        return [self._pack(mavlink.MAVLink_statustext_message(severity, c, self._statustext_id, i))
+                for i, c in enumerate(chunks)]
+
+    def message_interval(self, msg_id: int, interval_us: int) -> bytes:
+        """MESSAGE_INTERVAL: interval_us > 0 the period, -1 disabled, 0 not available."""
+        return self._pack(mavlink.MAVLink_message_interval_message(msg_id, interval_us))
+
+
+class PlantCodec(_VehicleWireEncoders):
     """Encoder/decoder bound to one vehicle identity (system id, component id, home position)."""
 
     def __init__(self, cfg: MavlinkConfig, params: dict | None = None):
@@ -140,6 +405,9 @@ class PlantCodec:
             mavlink.MAVLINK_MSG_ID_PARAM_SET: self._param_set,
             mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_LIST: self._mission_list,
         }
+        self._dispatch.update(WIRE_DECODERS)
+        self.capabilities = GENERIC_CAPABILITIES     # AUTOPILOT_VERSION's; a dialect sets its own
+        self._statustext_id = 0
 
     # -- encoding --------------------------------------------------------------------------------------------------
 
@@ -253,7 +521,7 @@ class PlantCodec:
 
     def autopilot_version(self) -> bytes:
         return self._pack(mavlink.MAVLink_autopilot_version_message(
-            AUTOPILOT_CAPABILITIES, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid))
+            self.capabilities, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid))
 
     def param_value(self, index: int) -> bytes:
         name = PARAM_NAMES[index]

@@ -72,6 +72,10 @@ class MavlinkConfig:
     attitude_rate_hz: float = 50.0
     position_rate_hz: float = 50.0
     sys_status_rate_hz: float = 1.0
+    gps_rate_hz: float = 5.0                  # GPS_RAW_INT
+    extended_sys_state_rate_hz: float = 1.0   # PX4's normal-mode rate
+    home_position_rate_hz: float = 0.5        # PX4 streams it at 0.5 Hz; 0: on request only (ArduPilot)
+    battery_status_rate_hz: float = 1.0       # only when a battery is modelled
 
 
 MAX_SPIN_WAIT_S = 0.05      # longest lockstep poll before sleeping: it also bounds how late a signal is seen

@@ -2,10 +2,13 @@
 
 `PlantLink(cfg, transport, codec, tlog, vehicle, tlog_frames)` decodes a datagram, logs its messages in the tlog
 (what a GCS link carries: the telemetry frames and setpoints only with tlog_frames), filters
-setpoints by sender system, group and target (time and finiteness are the clock's business), answers COMMAND_LONG,
-PARAM_* and MISSION_REQUEST_LIST, and sends a frame to the controller in ONE datagram with the streams due at its
-simulated time (the GCS gets the streams). `vehicle` gives the link what it reports and acts on: `armed`,
-`mav_state()`, `set_armed(bool)`. Protocol: docs/protocol.md.
+setpoints by sender system, group and target (time and finiteness are the clock's business), answers COMMAND_LONG
+and COMMAND_INT (arm, REQUEST_MESSAGE, SET/GET_MESSAGE_INTERVAL), PARAM_* and MISSION_REQUEST_LIST, relays the
+controller's STATUSTEXT / MISSION_CURRENT / HEARTBEAT to the GCS, and sends a frame to the controller in ONE
+datagram with the streams due at its simulated time (the GCS gets the streams); before the controller's first
+answer `boot_streams` sends the streams of the initial state in wall time. `vehicle` gives the link what it
+reports and acts on: `armed`, `mav_state()`, `set_armed(bool)`, `landed_state()` (a MAV_LANDED_STATE),
+`battery()` (a codec.BatteryState or None). Protocol: docs/protocol.md.
 """
 from __future__ import annotations
 
@@ -32,12 +35,16 @@ class PlantLink:
         gcs = parse_address(mcfg.gcs_address)
         self.gcs_addr = transport.resolve(gcs) if gcs is not None else None
         self.stream_dests = tuple(a for a in (self.ctrl_addr, self.gcs_addr) if a is not None)
-        self._streams = self._stream_table()
-        self._next_stream_us = 0
+        self._streams_by_id = self._stream_table()
+        self._streams = []
         self._last_fields = None
+        self._boot_next = None          # wall time each stream is next due while booting (msg id -> s)
+        self._enable_streams(0)
         self.ignored = {"wrong_system": 0, "wrong_group": 0, "wrong_target": 0, "stale_time": 0}
         self.malformed = 0
         self.commands = {}
+        self.received = {}              # offboard setpoints (SET_ATTITUDE_TARGET ...) and SET_MODE, by name
+        self.relayed = {}               # the controller's messages forwarded to the GCS, by name
 
     def recv(self, timeout_s: float) -> list:
         return self.transport.recv(timeout_s)
@@ -62,14 +69,34 @@ class PlantLink:
                     out = out + (ev,)
                 continue
             self.tlog.write(ev.raw, t_us)
-            if type(ev) is mc.Command:
+            kind = type(ev)
+            if kind is mc.Command:
                 self._on_command(ev, addr)
-            elif type(ev) is mc.ParamRequest:
+            elif kind is mc.ParamRequest:
                 self._on_param(ev, addr)
-            elif type(ev) is mc.MissionRequest:
+            elif kind is mc.MissionRequest:
                 if ev.target_system in (0, self.sysid):
                     self.reply(self.codec.mission_count(ev.sysid, ev.compid, ev.mission_type), addr)
+            elif kind in mc.RELAYED_RECORDS:
+                self._relay(ev)
+            elif kind in mc.SETPOINT_RECORDS or kind is mc.SetMode:
+                if ev.target_system not in (0, self.sysid):
+                    self.ignored["wrong_target"] += 1
+                    continue
+                name = _NAMES[kind]
+                self.received[name] = self.received.get(name, 0) + 1
+                if kind is not mc.SetMode:
+                    out = out + (ev,)
         return out
+
+    def _relay(self, ev):
+        """The controller's STATUSTEXT / MISSION_CURRENT / HEARTBEAT to the GCS, bytes unchanged."""
+        gcs = self.gcs_addr
+        if ev.sysid != self.ctrl_sysid or gcs is None or gcs == self.ctrl_addr:
+            return
+        self.transport.send(ev.raw, gcs)
+        name = _NAMES[type(ev)]
+        self.relayed[name] = self.relayed.get(name, 0) + 1
 
     def _from_controller(self, sp) -> bool:
         """The setpoint is the controller's, group 0, for this vehicle (else counted by reason)."""
@@ -95,9 +122,16 @@ class PlantLink:
         elif ev.command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             extra = codec.autopilot_version()
         elif ev.command == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            extra = self._requested_message(int(ev.params[0]) if math.isfinite(ev.params[0]) else -1)
+            extra = self._requested_message(_msg_id(ev.params[0]))
             if extra is None:
                 result = mavlink.MAV_RESULT_UNSUPPORTED
+        elif ev.command == mavlink.MAV_CMD_GET_HOME_POSITION:
+            extra = self._requested_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+        elif ev.command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self.set_message_interval(_msg_id(ev.params[0]), ev.params[1])
+        elif ev.command == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
+            msg_id = _msg_id(ev.params[0])
+            extra = codec.message_interval(max(msg_id, 0), self.message_interval_us(msg_id))
         else:
             result = mavlink.MAV_RESULT_UNSUPPORTED
         self.reply(codec.command_ack(ev.command, result, ev.sysid, ev.compid), addr)
@@ -105,22 +139,52 @@ class PlantLink:
             self.reply(extra, addr)
 
     def _requested_message(self, msg_id: int):
+        """The message `msg_id` now (MAV_CMD_REQUEST_MESSAGE), or None if the plant cannot send it."""
         codec, f = self.codec, self._last_fields
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
             return codec.autopilot_version()
-        if msg_id == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-            return codec.heartbeat(self.vehicle.armed, self.vehicle.mav_state())
-        if msg_id == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
-            return codec.sys_status()
+        stream = self._streams_by_id.get(msg_id)
+        if f is None and msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
+            return codec.home_position()
         if f is None:
             return None
-        return {mavlink.MAVLINK_MSG_ID_ATTITUDE: codec.attitude,
-                mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: codec.attitude_quaternion,
-                mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: codec.local_position_ned,
-                mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: codec.global_position_int,
-                mavlink.MAVLINK_MSG_ID_ODOMETRY: lambda fl: codec.encode_frame(fl)[1],
+        if stream is not None:
+            return stream[2](f)
+        return {mavlink.MAVLINK_MSG_ID_ODOMETRY: lambda fl: codec.encode_frame(fl)[1],
                 mavlink.MAVLINK_MSG_ID_HIGHRES_IMU: lambda fl: codec.encode_frame(fl)[0],
                 }.get(msg_id, lambda fl: None)(f)
+
+    # -- stream rates (MAV_CMD_SET_MESSAGE_INTERVAL: global, for every destination, as PX4's per-link streams
+    #    are set for the link that asked and this plant has one stream set) -------------------------------------
+
+    def set_message_interval(self, msg_id: int, interval_us: float) -> int:
+        """interval_us > 0: that period; 0: the configured default; -1: disabled. A MAV_RESULT."""
+        stream = self._streams_by_id.get(msg_id)
+        if stream is None:
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        if not math.isfinite(interval_us) or (interval_us < 0 and interval_us != -1):
+            return mavlink.MAV_RESULT_DENIED
+        stream[0] = stream[4] if interval_us == 0 else 0 if interval_us == -1 else max(1, int(round(interval_us)))
+        now = self._last_fields.time_usec if self._last_fields is not None else 0
+        self._enable_streams(now)
+        return mavlink.MAV_RESULT_ACCEPTED
+
+    def message_interval_us(self, msg_id: int) -> int:
+        """MESSAGE_INTERVAL's interval_us: the period, -1 disabled, 0 not a stream of this plant."""
+        stream = self._streams_by_id.get(msg_id)
+        if stream is None:
+            return 0
+        return stream[0] if stream[0] > 0 else -1
+
+    def _enable_streams(self, now_us: int):
+        """The enabled streams (period > 0), the changed ones due now; the next due time."""
+        self._streams = [s for s in self._streams_by_id.values() if s[0] > 0]
+        for s in self._streams:
+            if s[1] > now_us + s[0]:
+                s[1] = now_us
+        self._next_stream_us = min((s[1] for s in self._streams), default=2**63)
+        if self._boot_next is not None:
+            self._boot_next = {}
 
     def _on_param(self, ev, addr):
         if ev.target_system not in (0, self.sysid):
@@ -180,19 +244,67 @@ class PlantLink:
         self.transport.send(data, addr)
         self.tlog.write(data, self.tlog.now_us())
 
-    def _stream_table(self):
-        """[period_us, next_due_us, encoder(fields) -> bytes]; rate 0 disables a stream."""
+    def _stream_table(self) -> dict:
+        """msg id -> [period_us (0: disabled), next_due_us, encoder(fields) -> bytes | None, msg id,
+        configured period_us]; rate 0 disables a stream; an encoder's None (no battery) sends nothing."""
         m, codec, vehicle = self.cfg.mavlink, self.codec, self.vehicle
-        table = []
-        for rate, enc in ((m.heartbeat_rate_hz, lambda f: codec.heartbeat(vehicle.armed, vehicle.mav_state())),
-                          (m.attitude_rate_hz, codec.attitude),
-                          (m.attitude_rate_hz, codec.attitude_quaternion),
-                          (m.position_rate_hz, codec.local_position_ned),
-                          (m.position_rate_hz, codec.global_position_int),
-                          (m.sys_status_rate_hz, lambda f: codec.sys_status())):
-            if rate > 0:
-                table.append([max(1, int(round(1e6 / rate))), 0, enc])
+        ids = mavlink
+        table = {}
+        for msg_id, rate, enc in (
+                (ids.MAVLINK_MSG_ID_HEARTBEAT, m.heartbeat_rate_hz,
+                 lambda f: codec.heartbeat(vehicle.armed, vehicle.mav_state())),
+                (ids.MAVLINK_MSG_ID_ATTITUDE, m.attitude_rate_hz, codec.attitude),
+                (ids.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, m.attitude_rate_hz, codec.attitude_quaternion),
+                (ids.MAVLINK_MSG_ID_LOCAL_POSITION_NED, m.position_rate_hz, codec.local_position_ned),
+                (ids.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, m.position_rate_hz, codec.global_position_int),
+                (ids.MAVLINK_MSG_ID_SYS_STATUS, m.sys_status_rate_hz,
+                 lambda f: codec.sys_status_battery(True, vehicle.battery())),
+                (ids.MAVLINK_MSG_ID_GPS_RAW_INT, m.gps_rate_hz, codec.gps_raw_int),
+                (ids.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, m.extended_sys_state_rate_hz,
+                 lambda f: codec.extended_sys_state(vehicle.landed_state())),
+                (ids.MAVLINK_MSG_ID_HOME_POSITION, m.home_position_rate_hz,
+                 lambda f: codec.home_position(f.time_usec)),
+                (ids.MAVLINK_MSG_ID_BATTERY_STATUS, m.battery_status_rate_hz, self._battery_status)):
+            period = max(1, int(round(1e6 / rate))) if rate > 0 else 0
+            table[msg_id] = [period, 0, enc, msg_id, period]
         return table
+
+    def _battery_status(self, _fields):
+        b = self.vehicle.battery()
+        return self.codec.battery_status(b) if b is not None else None
+
+    def boot_streams(self, now_s: float) -> float:
+        """Before the controller's first answer: the streams due at wall time `now_s` (monotonic seconds) of
+        the last frame's (initial, frozen) state, one datagram per destination; the wall time the next is
+        due. The first of each goes out one period after the call that starts the schedule (the frame-0
+        datagram carried them)."""
+        f = self._last_fields
+        if f is None or not self._streams:
+            return math.inf
+        nxt = self._boot_next
+        if nxt is None:
+            nxt = self._boot_next = {}
+        due = []
+        first = math.inf
+        for s in self._streams:
+            period_s = s[0] * 1e-6
+            t = nxt.get(s[3])
+            if t is None:
+                t = now_s + period_s
+            elif now_s >= t:
+                due.append(s)
+                t = t + period_s if t + period_s > now_s else now_s + period_s      # no burst after a stall
+            nxt[s[3]] = t
+            first = t if t < first else first
+        out = [m for m in (s[2](f) for s in due) if m is not None]
+        if out:
+            joined = b"".join(out)
+            for addr in self.stream_dests:
+                self.transport.send(joined, addr)
+            t_us = self.tlog.now_us()
+            for m in out:
+                self.tlog.write(m, t_us)
+        return first
 
     def _due_streams(self, fields) -> list:
         """The encoded stream messages due at this simulated time (each stream's next due time advanced)."""
@@ -202,10 +314,22 @@ class PlantLink:
         out = []
         for s in self._streams:
             if t >= s[1]:
-                out.append(s[2](fields))
+                m = s[2](fields)
+                if m is not None:
+                    out.append(m)
                 s[1] += s[0]
                 if s[1] <= t:                     # far behind (should not happen): no burst
                     s[1] = t + s[0]
             nxt = s[1] if nxt is None or s[1] < nxt else nxt
         self._next_stream_us = nxt if nxt is not None else 2**63
         return out
+
+
+_NAMES = {mc.SetAttitudeTarget: "SET_ATTITUDE_TARGET", mc.SetPositionTargetLocal: "SET_POSITION_TARGET_LOCAL_NED",
+          mc.SetMode: "SET_MODE", mc.StatusText: "STATUSTEXT", mc.MissionCurrent: "MISSION_CURRENT",
+          mc.Heartbeat: "HEARTBEAT"}
+
+
+def _msg_id(param: float) -> int:
+    """A command's message-id parameter as an int (-1 if not a finite number)."""
+    return int(param) if math.isfinite(param) else -1

@@ -26,6 +26,7 @@ from . import codec as mc
 from .clock import HELD, PlantClock
 from .config import PlantConfig
 from .dynamics import VehicleParams, hover_state
+from .failsafe import on_ground
 from .groundtruth import groundtruth_row
 from .link import PlantLink
 from .logs import (GROUNDTRUTH_FILE, STATUS_FILE, TLOG_FILE, GroundTruthLog, StatusFile, TlogWriter, latency_ms,
@@ -102,6 +103,16 @@ class PlantProcess:
         if self.clock.failsafe_active and self.plant.armed:
             return mavlink.MAV_STATE_CRITICAL
         return mavlink.MAV_STATE_ACTIVE if self.plant.armed else mavlink.MAV_STATE_STANDBY
+
+    def landed_state(self) -> int:
+        """EXTENDED_SYS_STATE's MAV_LANDED_STATE: IN_AIR when armed and off the ground, else ON_GROUND."""
+        if self.plant.armed and not on_ground(self.plant.state):
+            return mavlink.MAV_LANDED_STATE_IN_AIR
+        return mavlink.MAV_LANDED_STATE_ON_GROUND
+
+    def battery(self):
+        """The modelled battery (codec.BatteryState) or None: no battery is modelled yet."""
+        return None
 
     def set_armed(self, armed: bool):
         plant = self.plant
@@ -284,6 +295,8 @@ class PlantProcess:
             "failsafe": dict(clock.failsafe, active_at_exit=clock.failsafe_active),
             "armed_at_exit": self.plant.armed,
             "commands": link.commands,
+            "received": dict(link.received),
+            "relayed_to_gcs": dict(link.relayed),
             "tlog_messages": self.tlog.messages,
             "send_errors": self.transport.send_errors,
             "run": {"seed": cfg.seed, "wind": cfg.wind.turbulence, "coupling": cfg.coupling,

@@ -37,6 +37,12 @@ mavlink:
   attitude_rate_hz: 50.0
   position_rate_hz: 50.0
   sys_status_rate_hz: 1.0
+  gps_rate_hz: 5.0                  # GPS_RAW_INT (the pymavlink tools' flight time needs it)
+  extended_sys_state_rate_hz: 1.0   # landed state, as PX4 streams it
+  home_position_rate_hz: 0.5        # PX4's rate; 0: on request only (ArduPilot's way)
+  battery_status_rate_hz: 1.0       # only when a battery is modelled
+  # every stream's rate (Hz, in simulated time; in wall time before the controller's first answer); 0
+  # disables it; MAV_CMD_SET_MESSAGE_INTERVAL changes them at run time (docs/protocol.md)
 clock:
   mode: lockstep
   resend_after_wall_s: 0.05

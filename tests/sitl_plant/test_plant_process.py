@@ -185,12 +185,18 @@ def test_gcs_gets_the_streams_but_not_the_frames(hover_run, gcs):
     while gcs.recv(0.2):
         pass
     types = gcs.stats.by_type
-    assert types["HEARTBEAT"] >= 1 and types["ATTITUDE"] == 26 and types["GLOBAL_POSITION_INT"] == 26
-    assert types["SYS_STATUS"] >= 1 and types["LOCAL_POSITION_NED"] == 26
+    # after t = 0 (at t = 0 the streams may repeat in wall time until the first answer: boot streams)
+    later = {}
+    for m in gcs.messages:
+        if getattr(m, "time_boot_ms", 0) > 0:
+            later[m.get_type()] = later.get(m.get_type(), 0) + 1
+    assert types["HEARTBEAT"] >= 1 and later["ATTITUDE"] == 25 and later["GLOBAL_POSITION_INT"] == 25
+    assert types["SYS_STATUS"] >= 1 and later["LOCAL_POSITION_NED"] == 25
     assert "ODOMETRY" not in types and "HIGHRES_IMU" not in types      # 500 Hz frames: controller only
 
 
-STREAMS = {"ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "SYS_STATUS"}
+STREAMS = {"ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "SYS_STATUS",
+           "GPS_RAW_INT", "EXTENDED_SYS_STATE", "HOME_POSITION"}
 
 
 def test_a_frame_and_the_streams_due_with_it_travel_in_one_datagram(hover_run, gcs):
@@ -200,13 +206,14 @@ def test_a_frame_and_the_streams_due_with_it_travel_in_one_datagram(hover_run, g
     ctrl = hover_run[4].datagrams
     frames = [d for d in ctrl if "ODOMETRY" in d]
     assert frames and all(d[:2] == ["HIGHRES_IMU", "ODOMETRY"] for d in frames)
-    assert not [d for d in ctrl if "ODOMETRY" not in d and STREAMS & set(d)]     # no stream datagram on its own
+    started = [i for i, d in enumerate(ctrl) if "ODOMETRY" in d][1]     # before frame 0's answer: boot streams
+    assert not [d for d in ctrl[started:] if "ODOMETRY" not in d and STREAMS & set(d)]   # none on its own
     with_streams = [d[2:] for d in frames if len(d) > 2]
     assert sum(d.count("ATTITUDE") for d in with_streams) == 26                  # 50 Hz over 0.5 s + final frame
     assert all(set(d) <= STREAMS | {"HEARTBEAT"} for d in with_streams)
     # the GCS gets each frame's streams as one datagram too, the same messages in the same order
     gcs_streams = [d for d in gcs.datagrams if STREAMS & set(d)]
-    assert gcs_streams == with_streams
+    assert gcs_streams[-len(with_streams):] == with_streams
 
 
 def test_absent_gcs_costs_nothing(tmp_path):
@@ -474,7 +481,7 @@ def test_codec_decode_setpoints_and_garbage():
     assert ev.controls[:4] == [f32(0.1), f32(-0.2), f32(0.3), f32(0.4)] and ev.raw == raw
     hb = mavlink.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(ctrl)
     two = codec.decode(hb + raw)                                         # two messages in one datagram
-    assert [type(e) for e in two] == [mc.Other, mc.Setpoint]
+    assert [type(e) for e in two] == [mc.Heartbeat, mc.Setpoint]
     assert codec.decode(b"") is None
     assert codec.decode(b"\x00garbage" * 5) is None
     assert codec.decode(raw[:-1]) is None                                 # truncated
