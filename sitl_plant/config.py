@@ -15,7 +15,7 @@ from vehicle_interface.vehicle import packaged_vehicle_path
 from vehicle_interface.yamlconfig import ConfigError, load_config, resolve_named_file
 
 __all__ = ["ConfigError", "PlantConfig", "WindConfig", "ImuConfig", "MavlinkConfig", "ClockConfig",
-           "load_plant_config", "default_path"]
+           "GroundConfig", "load_plant_config", "default_path"]
 
 
 @dataclass(frozen=True)
@@ -94,6 +94,19 @@ class ClockConfig:
 
 
 @dataclass(frozen=True)
+class GroundConfig:
+    """Touchdown limits (sitl_plant.ground; the defaults' reasons: docs/ground.md)."""
+    crash_speed_m_s: float = 3.0        # impact speed |v| above this is a crash (a 0.46 m free fall)
+    crash_tilt_deg: float = 60.0        # tilt above this is a crash (PX4's FD_FAIL_R / FD_FAIL_P default)
+
+    def validate(self):
+        if not self.crash_speed_m_s > 0:
+            raise ValueError("crash_speed_m_s must be > 0")
+        if not 0 < self.crash_tilt_deg <= 180:
+            raise ValueError("crash_tilt_deg must be in (0, 180]")
+
+
+@dataclass(frozen=True)
 class PlantConfig:
     vehicle: str                        # "default" (the packaged file) or a vehicle YAML, relative to this file
     fidelity: Literal["paper", "rigid_body"]   # paper: Eqs. (1)-(7); rigid_body: sitl_plant.rigid_body
@@ -105,6 +118,7 @@ class PlantConfig:
     imu: ImuConfig
     mavlink: MavlinkConfig = MavlinkConfig()
     clock: ClockConfig = ClockConfig()
+    ground: GroundConfig = GroundConfig()
 
     def validate(self):
         ratio = self.physics_rate_hz / self.frame_rate_hz

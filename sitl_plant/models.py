@@ -4,18 +4,22 @@
 `RigidBodyModel`: the quaternion rigid body with four rotors (sitl_plant.rigid_body). Both (VehicleModel):
 `command(u_cmd)` holds thrust N and torques N m about body FLU (sets `mixer_saturated`); `hold_air(wind, t)`
 reads the wind at the current instant, holds it over the next step and returns the disturbance force now
-acting (world z-up, N); `step(dt_s)` integrates one RK4 step with the ground; views: `state` (the paper
+acting (world z-up, N); `step(dt_s, time_s)` integrates one RK4 step ending at `time_s` with the ground
+(sitl_plant.ground: `ground.landed`, `ground.touchdowns`; a landed vehicle is pinned); views: `state` (the paper
 12-state, for the log and the failsafe; writing it moves nothing), pos/vel/`q_wxyz`/body rates/specific force
 (sensors, z-up/FLU), `u_applied` (thrust and torques acting now), `rotor_thrust_n` (None: no rotors). Pure.
 """
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 from vehicle_interface.frames import quaternion_from_euler, wrap_pi
 from vehicle_interface.vehicle import VehicleParams
 
+from .config import GroundConfig
 from .dynamics import _rk4_scalar, body_rates_from_euler_rates, ns, specific_force_body, thrust_axis
+from .ground import GroundContact, body_up_z, landed_body_state, landed_paper_state, lifts_off
 from .rigid_body import RigidBody, paper_state
 
 _ZERO3 = (0.0, 0.0, 0.0)
@@ -27,10 +31,11 @@ class VehicleModel(Protocol):
     mixer_saturated: bool
     armed: bool
     rotor_thrust_n: tuple | None
+    ground: GroundContact
 
     def command(self, u_cmd) -> None: ...
     def hold_air(self, wind, time_s: float) -> tuple: ...
-    def step(self, dt_s: float) -> None: ...
+    def step(self, dt_s: float, time_s: float = 0.0) -> None: ...
     @property
     def pos_zup_m(self) -> tuple: ...
     @property
@@ -46,13 +51,13 @@ def make_model(cfg, vehicle: VehicleParams, start_state) -> VehicleModel:
     """The model of cfg.fidelity (a PlantConfig), at rest in `start_state` (paper 12-state) with hover thrust."""
     if cfg.fidelity == "rigid_body":
         cfg.validate()            # a config made with dataclasses.replace was not checked: matched is paper-only
-        model = RigidBodyModel(vehicle, start_state)
+        model = RigidBodyModel(vehicle, start_state, cfg.ground)
         dt_s = 1.0 / cfg.physics_rate_hz
         if dt_s > 0.5 * model.rigid.tau_m:
             raise ValueError(f"fidelity rigid_body: the physics step {dt_s} s must be at most half the "
                              f"motor time constant {model.rigid.tau_m} s (raise physics_rate_hz)")
         return model
-    return PaperModel(vehicle, start_state, cfg.coupling, cfg.wind.matched_thrust_leak_rad_s)
+    return PaperModel(vehicle, start_state, cfg.coupling, cfg.wind.matched_thrust_leak_rad_s, cfg.ground)
 
 
 def matched_input_disturbance(state, thrust_n, d, p: VehicleParams):
@@ -90,14 +95,6 @@ def _det3(a, b, c):
             + c[0] * (a[1] * b[2] - a[2] * b[1]))
 
 
-def _stop_at_ground(s):
-    """The ground (home altitude, z = 0) for a state list [x, y, z, vx, vy, vz, ...]: no penetration, no bounce."""
-    if s[2] < 0.0:
-        s[2] = 0.0
-        s[5] = max(s[5], 0.0)
-    return s
-
-
 class PaperModel:
     """Eqs. (1)-(7), with the disturbance force F (world z-up, N) coupled as PlantConfig.coupling says:
     - `force`: F enters the accelerations as T in Eqs. (1)-(3). The controller's linearized chain then sees
@@ -114,9 +111,13 @@ class PaperModel:
     mixer_saturated = False
     rotor_thrust_n = None
 
-    def __init__(self, p: VehicleParams, start_state, coupling: str, matched_leak_rad_s: float):
+    def __init__(self, p: VehicleParams, start_state, coupling: str, matched_leak_rad_s: float,
+                 ground: GroundConfig = GroundConfig()):
         self.p = p
         self.state = [float(s) for s in start_state]
+        self.ground = GroundContact(ground, self.state[2])
+        if self.ground.landed:
+            self.state = landed_paper_state(self.state)
         self.matched = coupling == "matched"
         self._leak = matched_leak_rad_s
         self.armed = True
@@ -124,6 +125,7 @@ class PaperModel:
         self.u_applied = self.u_cmd
         self.matched_thrust_offset = [0.0, 0.0]   # (offset N, its rate N/s): the matched thrust channel
         self._wind_force = _ZERO3                  # F at the current instant
+        self._air = (None, 0.0)                    # the wind model and time of the last hold_air
         self._force = _ZERO3                       # what enters Eqs. (1)-(3): F (force) or 0 (matched)
 
     def command(self, u_cmd):
@@ -142,20 +144,46 @@ class PaperModel:
 
     def hold_air(self, wind, time_s: float) -> tuple:
         f = self._wind_force = wind.state.force_zup_n
+        self._air = (wind, time_s)        # for the ground's z force (its test force alone) if landed
         if self.matched:
             self._update_applied()        # the matched disturbance follows F and the state
         else:
             self._force = f
         return f
 
-    def step(self, dt_s: float):
-        self.state = _stop_at_ground(_rk4_scalar(self.state, self.u_applied, self._force, self.p, dt_s))
+    def step(self, dt_s: float, time_s: float = 0.0):
+        """One RK4 step ending at time_s; the ground: a touchdown lands, a landed state stays or lifts off."""
+        if self.ground.landed:
+            self._step_landed(dt_s)
+        else:
+            s = _rk4_scalar(self.state, self.u_applied, self._force, self.p, dt_s)
+            if s[2] <= 0.0:
+                s = self._contact(s, time_s)
+            self.state = s
         if self.matched and self.armed:
             # leaky double integrator: zeta_d'' = du1 - 2 w zeta_d' - w^2 zeta_d (semi-implicit Euler)
             off, rate = self.matched_thrust_offset
             w = self._leak
             rate += (self._du[0] - 2.0 * w * rate - w * w * off) * dt_s
             self.matched_thrust_offset = [off + rate * dt_s, rate]
+
+    def _contact(self, s, time_s: float):
+        if s[5] > 0.0:              # below the ground moving up (a start below it): only not below
+            s[2] = 0.0
+            return s
+        self.ground.touch(time_s, s[0:3], s[3:6], math.cos(s[6]) * math.cos(s[7]))
+        return landed_paper_state(s)
+
+    def _step_landed(self, dt_s: float):
+        """Pinned (the state does not move) unless u1 - m g + F_z > 0 (u1 commanded, F_z the held test force's
+        z: sitl_plant.ground): then the step from rest lifts off."""
+        p = self.p
+        wind, t_held = self._air
+        if lifts_off(self.u_cmd[0], p.mass_kg * p.gravity_m_s2, wind.test_force_zup(t_held)[2]):
+            s = _rk4_scalar(self.state, self.u_applied, self._force, p, dt_s)
+            if s[2] > 0.0:
+                self.ground.landed = False
+                self.state = s
 
     @property
     def pos_zup_m(self) -> tuple:
@@ -178,7 +206,9 @@ class PaperModel:
         return body_rates_from_euler_rates(s[6], s[7], s[9], s[10], s[11])
 
     def accel_nongrav_zup(self) -> tuple:
-        """a + g e_z = (r3 u1 + F) / m (world z-up), F as it enters Eqs. (1)-(3)."""
+        """a + g e_z = (r3 u1 + F) / m (world z-up), F as it enters Eqs. (1)-(3); landed: g e_z (at rest)."""
+        if self.ground.landed:
+            return (0.0, 0.0, self.p.gravity_m_s2)
         s = self.state
         u1 = self.u_applied[0]
         f = self._force
@@ -198,11 +228,14 @@ class RigidBodyModel:
     unwrapped, Euler rates from body rates), refreshed after every step; the rigid-body state is `body_state`."""
     armed = True          # no matched coupling here: the motors' state is the rotor thrusts
 
-    def __init__(self, p: VehicleParams, start_state):
+    def __init__(self, p: VehicleParams, start_state, ground: GroundConfig = GroundConfig()):
         self.rigid = RigidBody(p)
         self.state = [float(s) for s in start_state]
         self.command((p.mass_kg * p.gravity_m_s2, 0.0, 0.0, 0.0))  # the motors start at the hover thrust
         self.body_state = self.rigid.state_from_paper(self.state, self.rotor_thrust_cmd_n)
+        self.ground = GroundContact(ground, self.state[2])
+        if self.ground.landed:
+            self.body_state = landed_body_state(self.body_state)
         self._wind_zup = self._ext_zup = _ZERO3
         self._refresh()
 
@@ -217,10 +250,33 @@ class RigidBodyModel:
         aero = self.rigid.aero_force_zup(self.body_state, self._wind_zup)
         return (aero[0] + ext[0], aero[1] + ext[1], aero[2] + ext[2])
 
-    def step(self, dt_s: float):
+    def step(self, dt_s: float, time_s: float = 0.0):
+        """One RK4 step ending at time_s; the ground as PaperModel.step (the rotors' lag runs also when landed)."""
         s = self.rigid.rk4_step(self.body_state, self.rotor_thrust_cmd_n, self._wind_zup, self._ext_zup, dt_s)
-        self.body_state = _stop_at_ground(s)
+        if self.ground.landed:
+            s = self._step_landed(s)
+        elif s[2] <= 0.0:
+            s = self._contact(s, time_s)
+        self.body_state = s
         self._refresh()
+
+    def _contact(self, s, time_s: float):
+        if s[5] > 0.0:              # below the ground moving up (a start below it): only not below
+            s[2] = 0.0
+            return s
+        self.ground.touch(time_s, s[0:3], s[3:6], body_up_z(s[6:10]))
+        return landed_body_state(s)
+
+    def _step_landed(self, s):
+        """`s`, the step from the pinned state, if thrust - m g + F_z > 0 lifts it off; else the pinned state
+        with the rotors' new thrusts. Thrust (the rotors' at the step's start) and F_z (the held test force's z:
+        sitl_plant.ground) as they were over the step."""
+        old = self.body_state
+        rb = self.rigid
+        if lifts_off(self.u_applied[0], rb.mass_kg * rb.g, self._ext_zup[2]) and s[2] > 0.0:
+            self.ground.landed = False
+            return s
+        return old[0:13] + s[13:17]
 
     def _refresh(self):
         s = self.body_state
@@ -248,7 +304,11 @@ class RigidBodyModel:
         return tuple(self.body_state[10:13])
 
     def accel_nongrav_zup(self) -> tuple:
+        if self.ground.landed:
+            return (0.0, 0.0, self.rigid.g)       # at rest: the ground's reaction balances the rest
         return self.rigid.accel_nongrav_zup(self.body_state, self._wind_zup, self._ext_zup)
 
     def specific_force_flu(self) -> tuple:
+        if self.ground.landed:
+            return (0.0, 0.0, self.rigid.g)       # level at rest
         return self.rigid.specific_force_flu(self.body_state, self._wind_zup, self._ext_zup)

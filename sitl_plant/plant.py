@@ -164,6 +164,21 @@ class PlantSim:
     def armed(self) -> bool:
         return self.model.armed
 
+    @property
+    def ground(self):
+        """The model's sitl_plant.ground.GroundContact (landed flag, touchdowns, last_touchdown)."""
+        return self.model.ground
+
+    @property
+    def landed(self) -> bool:
+        """On the ground (pinned: sitl_plant.ground), from a touchdown or from a start at height <= 0."""
+        return self.model.ground.landed
+
+    @property
+    def touchdowns(self) -> list:
+        """Every sitl_plant.ground.Touchdown so far, oldest first."""
+        return self.model.ground.touchdowns
+
     @armed.setter
     def armed(self, value: bool):
         self.model.armed = value
@@ -196,10 +211,11 @@ class PlantSim:
         """One RK4 step of dt = 1/physics_rate with inputs and air held; then time and wind advance."""
         dt = self.dt_s
         m, w = self.model, self.wind
-        m.step(dt)
         self.time_us += self._dt_us
-        w.advance(m.vel_zup_m_s, dt, self.time_s)
-        w.state.force_zup_n = m.hold_air(w, self.time_s)
+        t = self.time_us * 1e-6
+        m.step(dt, t)
+        w.advance(m.vel_zup_m_s, dt, t)
+        w.state.force_zup_n = m.hold_air(w, t)
 
     def step_frame(self):
         for _ in range(self.cfg.physics_steps_per_frame):

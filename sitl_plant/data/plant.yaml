@@ -18,6 +18,9 @@ wind:
   sine_force_amplitude_ned_n: [0.0, 0.0, 0.0]
   sine_force_frequency_hz: 0.0
   matched_thrust_leak_rad_s: 0.5   # matched coupling: the thrust channel of Delta^-1 d is high-passed below this
+ground:                   # touchdown limits (docs/ground.md): above either, a touchdown is a crash
+  crash_speed_m_s: 3.0    # impact speed |v|: a 0.46 m free fall, ~4x the firmwares' landing speeds
+  crash_tilt_deg: 60.0    # tilt of body up from vertical: PX4's failure detector FD_FAIL_R / FD_FAIL_P
 imu:
   accel_noise_std_m_s2: 0.0
   gyro_noise_std_rad_s: 0.0
