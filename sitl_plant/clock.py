@@ -14,7 +14,7 @@ import time
 from vehicle_interface.actuators import ActuatorSetpoint
 
 from . import codec as mc
-from .failsafe import FailsafeGains, failsafe_inputs, on_ground
+from .failsafe import FailsafeGains, failsafe_inputs
 
 HELD = object()           # lockstep: the frame's answer was rejected, keep the previous setpoint
 RING = 256                # realtime: frames remembered for latency matching
@@ -39,7 +39,9 @@ class PlantClock:
         self.latest_dirty = False
         self.last_valid_sim_us = 0
         self.failsafe_active = False
-        self.failsafe = {"entries": 0, "first_entry_t_s": None, "frames": 0, "touchdown_disarm_t_s": None}
+        self._failsafe_since_s = 0.0
+        self.failsafe = {"entries": 0, "first_entry_t_s": None, "frames": 0, "touchdown_disarm_t_s": None,
+                         "touchdown_crash": None}
         self._fs_gains = FailsafeGains()
         self.ring_t = [-1] * RING
         self.ring_sent = [0.0] * RING
@@ -156,12 +158,26 @@ class PlantClock:
         self.latest_dirty = True
         self.last_valid_sim_us = self.plant.time_us
 
+    def _touchdown_disarm(self):
+        """The hold is on the ground (sitl_plant.ground): disarm, saying how it came down (crashed or landed)."""
+        plant = self.plant
+        self._set_armed(False)
+        self.failsafe["touchdown_disarm_t_s"] = plant.time_s
+        in_hold = [td for td in plant.touchdowns if td.t_s >= self._failsafe_since_s]
+        if in_hold:                     # a crash, even if the held thrust hopped it before this frame, else the last
+            td = next((td for td in in_hold if td.crash), in_hold[-1])
+            self.failsafe["touchdown_crash"] = td.crash
+            self._say(f"failsafe: {td.describe()}: disarmed")
+        else:
+            self._say(f"failsafe: on the ground at t={plant.time_s:.3f} s: disarmed")
+
     def realtime_inputs(self, timeout_us: int):
         plant = self.plant
         silent_us = plant.time_us - self.last_valid_sim_us
         if silent_us > timeout_us:
             if not self.failsafe_active:
                 self.failsafe_active = True
+                self._failsafe_since_s = plant.time_s
                 self.failsafe["entries"] += 1
                 if self.failsafe["first_entry_t_s"] is None:
                     self.failsafe["first_entry_t_s"] = plant.time_s
@@ -170,10 +186,8 @@ class PlantClock:
                           f"disarm on touchdown")
             self.failsafe["frames"] += 1
             if plant.armed:
-                if on_ground(plant.state, self._fs_gains):
-                    self._set_armed(False)
-                    self.failsafe["touchdown_disarm_t_s"] = plant.time_s
-                    self._say(f"failsafe: touched down at t={plant.time_s:.3f} s: disarmed")
+                if plant.landed:
+                    self._touchdown_disarm()
                 else:
                     plant.apply_physical(failsafe_inputs(plant.state, self.vehicle_params, self._fs_gains))
             self.latest_dirty = True                   # the controller's setpoint must be re-applied on return

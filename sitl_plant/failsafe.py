@@ -3,7 +3,7 @@
 What the vehicle does when it loses its offboard controller (realtime clock only; see sitl_plant.clock):
 it levels itself (PD on roll and pitch to zero), stops turning (damps the yaw rate, keeps the heading it has),
 and descends at `descend_m_s` (P on vertical speed, thrust tilt-compensated), straight down wherever it is
-(no position hold: wind may drift it). On touching the ground (height <= touchdown_height_m) it disarms.
+(no position hold: wind may drift it). Once the ground model has it landed (sitl_plant.ground) it disarms.
 
 Works on the plant's true state in the paper's z-up frame (an autopilot's own estimate, in a real vehicle),
 state = [x, y, z, vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi]. Returns thrust (N, body up) and torques
@@ -25,7 +25,6 @@ class FailsafeGains:
     k_rate_1_s: float = 10.0          # critically damped
     k_yaw_rate_1_s: float = 5.0
     max_tilt_compensation: float = 2.0   # cap on 1 / (cos phi cos theta)
-    touchdown_height_m: float = 0.01
 
 
 def failsafe_inputs(state, p: VehicleParams, g: FailsafeGains = FailsafeGains()):
@@ -43,11 +42,6 @@ def failsafe_inputs(state, p: VehicleParams, g: FailsafeGains = FailsafeGains())
     ty = _clip(i.y * (-g.k_att_1_s2 * theta - g.k_rate_1_s * dtheta), lim.pitch)
     tz = _clip(i.z * (-g.k_yaw_rate_1_s * dpsi), lim.yaw)
     return (thrust, tx, ty, tz)
-
-
-def on_ground(state, g: FailsafeGains = FailsafeGains()) -> bool:
-    """True once the vehicle has touched the ground (home altitude) while descending or at rest."""
-    return state[2] <= g.touchdown_height_m and state[5] <= 0.05
 
 
 def _clip(v: float, lim: float) -> float:

@@ -283,6 +283,8 @@ class PlantProcess:
             "clock_slips": clock.clock_slips,
             "failsafe": dict(clock.failsafe, active_at_exit=clock.failsafe_active),
             "armed_at_exit": self.plant.armed,
+            "landed_at_exit": self.plant.landed,
+            "touchdowns": [td.as_dict() for td in self.plant.touchdowns],   # sitl_plant.ground.Touchdown
             "commands": link.commands,
             "tlog_messages": self.tlog.messages,
             "send_errors": self.transport.send_errors,

@@ -1,6 +1,6 @@
 """Ground contact (sitl_plant.ground) in both fidelities, in-process: a landed vehicle is pinned in severe wind,
 lifts off when thrust - weight + F_z > 0, is levelled with its rates zeroed; touchdowns are classified as
-crashes or landings with their speed and tilt."""
+crashes or landings with their speed and tilt; the realtime failsafe says which on disarming."""
 from __future__ import annotations
 
 import math
@@ -8,6 +8,7 @@ from dataclasses import replace
 
 import pytest
 
+from sitl_plant.clock import PlantClock
 from sitl_plant.config import ConfigError, GroundConfig, default_path, load_plant_config
 from sitl_plant.ground import Touchdown, classify, tilt_deg
 from sitl_plant.plant import PlantSim
@@ -157,3 +158,48 @@ def test_ground_limits_come_from_the_config_and_bad_values_are_named(tmp_path):
     bad.write_text(text.replace("crash_speed_m_s: 3.0", "crash_speed_m_s: 3.0\n  friction: 1.0"))
     with pytest.raises(ConfigError, match="friction"):
         load_plant_config(bad)
+
+
+# -- the realtime failsafe's touchdown ----------------------------------------------------------------------------
+
+def failsafe_run(plant, frames=2000):
+    """PlantClock.realtime_inputs with no setpoint ever (failsafe from the first frame): its messages."""
+    said = []
+
+    def set_armed(armed):
+        plant.armed = armed
+        plant.apply_physical((0.0, 0.0, 0.0, 0.0))
+
+    clock = PlantClock(plant.cfg.clock, None, plant, VEHICLE, 2000, said.append, lambda: False, set_armed)
+    for _ in range(frames):
+        clock.realtime_inputs(timeout_us=-1)
+        plant.step_frame()
+    return clock, said
+
+
+def test_failsafe_says_landed_for_a_gentle_touchdown():
+    plant = make_plant("paper", z_m=0.3, vz_m_s=0.0)
+    clock, said = failsafe_run(plant)
+    [td] = plant.touchdowns
+    assert not td.crash and 0.3 < td.speed_m_s < 0.6 and td.tilt_deg < 1.0      # the hold's 0.5 m/s down
+    assert said[-1] == f"failsafe: {td.describe()}: disarmed" and said[-1].startswith("failsafe: landed at t=")
+    assert clock.failsafe["touchdown_crash"] is False and not plant.armed and plant.landed
+
+
+@pytest.mark.parametrize("fidelity", FIDELITIES)
+def test_failsafe_says_crashed_for_a_hard_tilted_impact(fidelity):
+    """The issue's case: 5 m/s down after a 127-degree roll. The hold's thrust, still at its maximum from the
+    fall, hops the vehicle off the ground after the crash; the message names the crash all the same."""
+    plant = make_plant(fidelity, z_m=0.2, vz_m_s=-5.0, roll_rad=math.radians(127.0))
+    clock, said = failsafe_run(plant)
+    td = plant.touchdowns[0]
+    assert td.crash and td.speed_m_s > 4.9 and td.tilt_deg > 100.0
+    assert said[-1].startswith("failsafe: crashed at t=") and f"impact {td.speed_m_s:.2f} m/s" in said[-1]
+    assert "impact speed" in said[-1] and "tilt" in said[-1] and said[-1].endswith(": disarmed")
+    assert clock.failsafe["touchdown_crash"] is True and not plant.armed
+
+
+def test_failsafe_on_the_ground_already_disarms_without_a_touchdown():
+    plant = make_plant("paper", z_m=0.0, vz_m_s=0.0)
+    clock, said = failsafe_run(plant, frames=3)
+    assert said[-1] == "failsafe: on the ground at t=0.000 s: disarmed" and clock.failsafe["touchdown_crash"] is None

@@ -429,6 +429,12 @@ def test_realtime_latency_figures_and_failsafe(tmp_path):
     assert fs["touchdown_disarm_t_s"] is not None and fs["touchdown_disarm_t_s"] < 2.95
     assert s["armed_at_exit"] is False
     assert err.count("failsafe at t=") == 1 and "disarmed" in err
+    [td] = s["touchdowns"]                                                 # sitl_plant.ground: a gentle landing
+    assert td["crash"] is False and 0.3 < td["speed_m_s"] < 0.6 and td["tilt_deg"] < 1.0
+    assert td["t_s"] <= fs["touchdown_disarm_t_s"] < td["t_s"] + 0.01 and fs["touchdown_crash"] is False
+    assert (f"failsafe: landed at t={td['t_s']:.3f} s: impact {td['speed_m_s']:.2f} m/s, "
+            f"tilt {td['tilt_deg']:.1f} deg: disarmed") in err
+    assert s["landed_at_exit"] is True and td["pos_ned_m"][2] == 0.0
     rows = read_csv(log_dir / GROUNDTRUTH_FILE)
     i_vd, i_d = COLUMNS.index("vel_d_m_s"), COLUMNS.index("pos_d_m")
     k_fs = int(round(fs["first_entry_t_s"] / FRAME_S))
