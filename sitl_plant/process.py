@@ -26,7 +26,6 @@ from . import codec as mc
 from .clock import HELD, PlantClock
 from .config import PlantConfig
 from .dynamics import VehicleParams, hover_state
-from .failsafe import on_ground
 from .groundtruth import groundtruth_row
 from .link import PlantLink
 from .logs import (GROUNDTRUTH_FILE, STATUS_FILE, TLOG_FILE, GroundTruthLog, StatusFile, TlogWriter, latency_ms,
@@ -106,7 +105,7 @@ class PlantProcess:
 
     def landed_state(self) -> int:
         """EXTENDED_SYS_STATE's MAV_LANDED_STATE: IN_AIR when armed and off the ground, else ON_GROUND."""
-        if self.plant.armed and not on_ground(self.plant.state):
+        if self.plant.armed and not self.plant.landed:
             return mavlink.MAV_LANDED_STATE_IN_AIR
         return mavlink.MAV_LANDED_STATE_ON_GROUND
 
@@ -294,6 +293,8 @@ class PlantProcess:
             "clock_slips": clock.clock_slips,
             "failsafe": dict(clock.failsafe, active_at_exit=clock.failsafe_active),
             "armed_at_exit": self.plant.armed,
+            "landed_at_exit": self.plant.landed,
+            "touchdowns": [td.as_dict() for td in self.plant.touchdowns],   # sitl_plant.ground.Touchdown
             "commands": link.commands,
             "received": dict(link.received),
             "relayed_to_gcs": dict(link.relayed),
