@@ -15,6 +15,7 @@ from typing import Mapping
 
 import numpy as np
 
+from vehicle_interface.frames import euler_from_quaternion
 from vehicle_interface.vehicle import VehicleParams
 
 G_M_S2 = 9.80665     # CONSTANTS_ONE_G (PX4) / GRAVITY_MSS (ArduPilot): the firmware's g in its equations
@@ -312,11 +313,6 @@ def _q_between(a, b):
     return _unit((w, *_cross(a, b)))
 
 
-def _yaw_of(q) -> float:
-    w, x, y, z = q
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 def _q_from_body_z_and_yaw(body_z_ned, yaw_rad):
     """Attitude whose body z is body_z_ned (unit) and whose heading is yaw_rad (PX4 bodyzToAttitude)."""
     z = tuple(body_z_ned)
@@ -373,6 +369,7 @@ class _LoopState:
     acc_z_int: float = 0.0
     yaw_hold_rad: float | None = None
     thrust_saturated: bool = False
+    tilt_saturated: bool = False
 
 
 class InnerLoops:
@@ -443,9 +440,10 @@ class InnerLoops:
         return np.clip(rates, -lim, lim)
 
     # velocity / position loop
-    def velocity_control(self, vel_sp, est, dt_s: float, vel_int_z_only: bool = False) -> np.ndarray:
+    def velocity_control(self, vel_sp, est, dt_s: float) -> np.ndarray:
         """Acceleration setpoint NED (m/s^2) from the velocity PID (D on the measured acceleration); the
-        integrator holds while the thrust is saturated and stays within the I limits."""
+        integrator stays within the I limits and holds, vertically while the collective thrust is clipped,
+        horizontally while the horizontal acceleration or the tilt is limited (anti-windup)."""
         g, s = self.g, self.s
         vel = np.asarray(est.vel_ned_m_s, dtype=float)
         if s.vel_prev is None:
@@ -459,13 +457,14 @@ class InnerLoops:
         kp = np.array((g.vel_pid_xy[0], g.vel_pid_xy[0], g.vel_pid_z[0]))
         ki = np.array((g.vel_pid_xy[1], g.vel_pid_xy[1], g.vel_pid_z[1]))
         kd = np.array((g.vel_pid_xy[2], g.vel_pid_xy[2], g.vel_pid_z[2]))
-        if not s.thrust_saturated:
-            s.vel_int = s.vel_int + ki * err * dt_s
+        hold = np.array((s.tilt_saturated, s.tilt_saturated, s.thrust_saturated))
+        s.vel_int = np.where(hold, s.vel_int, s.vel_int + ki * err * dt_s)
         lim = np.array((g.vel_i_lim_xy_m_s2, g.vel_i_lim_xy_m_s2, g.vel_i_lim_z_m_s2))
         s.vel_int = np.clip(s.vel_int, -lim, lim)
         acc = kp * err + s.vel_int - kd * s.accel_filt
         a_xy = math.hypot(acc[0], acc[1])
-        if a_xy > g.acc_max_xy_m_s2:
+        s.tilt_saturated = a_xy > g.acc_max_xy_m_s2
+        if s.tilt_saturated:
             acc[:2] *= g.acc_max_xy_m_s2 / a_xy
         return acc
 
@@ -478,6 +477,7 @@ class InnerLoops:
         body_z /= np.linalg.norm(body_z)
         tilt = math.acos(min(max(body_z[2], -1.0), 1.0))
         if tilt > g.tilt_max_rad:
+            self.s.tilt_saturated = True
             h = math.hypot(body_z[0], body_z[1])
             body_z = np.array((body_z[0] / h * math.sin(g.tilt_max_rad), body_z[1] / h * math.sin(g.tilt_max_rad),
                                math.cos(g.tilt_max_rad)))
@@ -505,7 +505,7 @@ class InnerLoops:
         if yaw_rad is not None:
             return yaw_rad
         if self.s.yaw_hold_rad is None:
-            self.s.yaw_hold_rad = _yaw_of(q)
+            self.s.yaw_hold_rad = euler_from_quaternion(q)[2]
         return self.s.yaw_hold_rad
 
     def _vel_sp_from_position(self, target: PositionTarget, est) -> np.ndarray:
@@ -548,12 +548,13 @@ class InnerLoops:
 
     def step(self, target, est, dt_s: float):
         """One control step: (thrust_n, torque_frd_nm) for the target on the estimate."""
+        auto = isinstance(target, (PositionTarget, VelocityTarget))
+        if not auto:
+            self.s.yaw_hold_rad = None                 # a later position / velocity target holds its own heading
         if isinstance(target, RateTarget):
             omega_sp, thrust_01 = np.asarray(target.omega_frd_rad_s, dtype=float), target.thrust_01
-            self.s.yaw_hold_rad = None
         else:
             q_sp, thrust_01, yaw_rate = self._attitude_and_thrust(target, est, dt_s)
-            auto = isinstance(target, (PositionTarget, VelocityTarget))
             omega_sp = self.attitude_control(q_sp, est.q_wxyz, yaw_rate,
                                              self.g.yaw_rate_auto_max_rad_s if auto else math.inf)
         torque = self.rate_control(omega_sp, est.omega_frd_rad_s, dt_s) * self._torque_max

@@ -196,3 +196,30 @@ def test_yaw_target_is_reached_within_the_yaw_rate_limit(dialect):
     assert r[:, 9].max() < 1.5 * (1.0 + math.exp(-math.pi * zeta / math.sqrt(1.0 - zeta * zeta)))
     # MPC_YAWRAUTO_MAX 45 deg/s / ATC_SLEW_YAW 60 deg/s, and the rate loop's overshoot
     assert np.abs(r[:, 12]).max() < g.yaw_rate_auto_max_rad_s * 1.15
+
+
+def _est(vel_ned=(0.0, 0.0, 0.0)):
+    from sitl_plant.telemetry import TelemetryFields
+    return TelemetryFields(0, (0.0, 0.0, -10.0), vel_ned, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                           (0.0, 0.0, -9.81), (0.0, 0.0, 0.0))
+
+
+@pytest.mark.parametrize("dialect", DIALECTS)
+def test_velocity_integrator_holds_while_tilt_or_thrust_is_limited(dialect):
+    loops = il.InnerLoops(il.gains_for(dialect), VEH)
+    g, dt = loops.g, 0.002
+    for _ in range(1000):                          # 20 m/s north demanded: the tilt limit binds, no wind-up
+        loops.step(il.VelocityTarget((20.0, 0.0, 0.0)), _est(), dt)
+    assert loops.s.tilt_saturated
+    assert abs(loops.s.vel_int[0]) <= g.vel_pid_xy[1] * g.vel_max_xy_m_s * dt + 1e-12     # the first step only
+    loops.reset()
+    for _ in range(1000):                          # falling at 20 m/s with a climb demanded: thrust clips at max
+        loops.step(il.VelocityTarget((0.0, 0.0, -20.0)), _est((0.0, 0.0, 20.0)), dt)
+    assert loops.s.thrust_saturated
+    assert abs(loops.s.vel_int[2]) <= g.vel_pid_z[1] * (20.0 + g.vel_max_up_m_s) * dt + 1e-12
+
+
+def test_an_unknown_target_is_a_one_line_error():
+    loops = il.InnerLoops(il.gains_for("px4"), VEH)
+    with pytest.raises(TypeError, match="unknown target tuple"):
+        loops.step((0.0, 0.0, 0.0), _est(), 0.002)
