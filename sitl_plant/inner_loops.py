@@ -79,7 +79,7 @@ class LoopGains:
     """All gains and limits of the cascade in SI units (rad, m, s), NED / FRD."""
     dialect: str
     rate: tuple                 # RatePidGains roll, pitch, yaw
-    rate_dterm_cutoff_hz: float  # low-pass on the measured angular acceleration of the D term
+    rate_dterm_cutoff_hz: tuple  # low-pass on the D term's measured angular acceleration, roll, pitch, yaw
     att_p: tuple                # rad/s per rad, roll, pitch, yaw
     att_accel_max_rad_s2: tuple  # > 0: square-root controller (ArduCopter); 0: linear P (PX4)
     rate_max_rad_s: tuple       # roll, pitch, yaw (inf = unlimited)
@@ -103,6 +103,7 @@ class LoopGains:
     acc_pid_z: tuple            # ArduCopter's vertical acceleration PI (thrust 0..1 per m/s^2, per m/s,
                                 # I limit) after hover thrust; (0, 0, 0): PX4 maps acceleration directly
     acc_z_filt_hz: float        # low-pass on the measured vertical acceleration (PSC_ACCZ_FLTE)
+    vel_d_filt_hz: float        # low-pass on the velocity PID's measured acceleration (MPC_VELD_LP, PSC_VELXY_FLTD)
     yaw_rate_auto_max_rad_s: float  # yaw rate limit of position / velocity targets (MPC_YAWRAUTO_MAX,
                                     # ATC_SLEW_YAW)
     speed_up_m_s: float         # thrust-as-climb-rate scale up (ArduCopter WPNAV_SPEED_UP)
@@ -122,7 +123,7 @@ def _px4_defaults() -> dict:
         "MC_ROLLRATE_MAX": 220.0, "MC_PITCHRATE_MAX": 220.0, "MC_YAWRATE_MAX": 200.0,
         "MPC_XY_P": 0.95, "MPC_Z_P": 1.0,
         "MPC_XY_VEL_P_ACC": 1.8, "MPC_XY_VEL_I_ACC": 0.4, "MPC_XY_VEL_D_ACC": 0.2,
-        "MPC_Z_VEL_P_ACC": 4.0, "MPC_Z_VEL_I_ACC": 2.0, "MPC_Z_VEL_D_ACC": 0.0,
+        "MPC_VELD_LP": 5.0, "MPC_Z_VEL_P_ACC": 4.0, "MPC_Z_VEL_I_ACC": 2.0, "MPC_Z_VEL_D_ACC": 0.0,
         "MPC_XY_VEL_MAX": 12.0, "MPC_Z_VEL_MAX_UP": 3.0, "MPC_Z_VEL_MAX_DN": 1.5,
         "MPC_ACC_HOR_MAX": 5.0, "MPC_TILTMAX_AIR": 45.0,
         "MPC_THR_MIN": 0.12, "MPC_THR_MAX": 1.0, "MPC_THR_HOVER": 0.5, "MPC_USE_HTE": 1.0,
@@ -141,11 +142,11 @@ def _ardupilot_defaults() -> dict:
               "ATC_ACCEL_R_MAX": 110000.0, "ATC_ACCEL_P_MAX": 110000.0, "ATC_ACCEL_Y_MAX": 27000.0,
               "ATC_RATE_R_MAX": 0.0, "ATC_RATE_P_MAX": 0.0, "ATC_RATE_Y_MAX": 0.0, "ATC_SLEW_YAW": 6000.0,
               "PSC_POSXY_P": 1.0, "PSC_POSZ_P": 1.0,
-              "PSC_VELXY_P": 2.0, "PSC_VELXY_I": 1.0, "PSC_VELXY_D": 0.25, "PSC_VELXY_IMAX": 1000.0,
+              "PSC_VELXY_P": 2.0, "PSC_VELXY_I": 1.0, "PSC_VELXY_D": 0.25, "PSC_VELXY_IMAX": 1000.0, "PSC_VELXY_FLTD": 5.0,
               "PSC_ACCZ_P": 0.5, "PSC_ACCZ_I": 1.0, "PSC_ACCZ_IMAX": 800.0, "PSC_ACCZ_FLTE": 20.0,
               "PSC_VELZ_P": 5.0, "PSC_VELZ_I": 0.0, "PSC_VELZ_D": 0.0, "PSC_VELZ_IMAX": 1000.0,
               "WPNAV_SPEED": 1000.0, "WPNAV_SPEED_UP": 250.0, "WPNAV_SPEED_DN": 150.0,
-              "WPNAV_ACCEL": 250.0, "ANGLE_MAX": 3000.0,
+              "ANGLE_MAX": 3000.0,
               "MOT_THST_HOVER": 0.35, "MOT_HOVER_LEARN": 2.0, "MOT_THST_EXPO": 0.65,
               "MOT_SPIN_MIN": 0.15, "MOT_SPIN_MAX": 0.95})
     return d
@@ -177,7 +178,7 @@ def _px4_gains(p: dict) -> LoopGains:
     deg = math.radians
     return LoopGains(
         "px4", (rate("ROLL", "MC_RR_INT_LIM"), rate("PITCH", "MC_PR_INT_LIM"), rate("YAW", "MC_YR_INT_LIM")),
-        p["IMU_DGYRO_CUTOFF"], (p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"]), (0.0, 0.0, 0.0),
+        (p["IMU_DGYRO_CUTOFF"],) * 3, (p["MC_ROLL_P"], p["MC_PITCH_P"], p["MC_YAW_P"]), (0.0, 0.0, 0.0),
         (deg(p["MC_ROLLRATE_MAX"]), deg(p["MC_PITCHRATE_MAX"]), deg(p["MC_YAWRATE_MAX"])), p["MC_YAW_WEIGHT"],
         p["MPC_XY_P"], p["MPC_Z_P"],
         (p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_I_ACC"], p["MPC_XY_VEL_D_ACC"]),
@@ -185,7 +186,8 @@ def _px4_gains(p: dict) -> LoopGains:
         math.inf, math.inf,
         p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"], p["MPC_ACC_HOR_MAX"],
         deg(p["MPC_TILTMAX_AIR"]), p["MPC_THR_MIN"], p["MPC_THR_MAX"], p["MPC_THR_HOVER"],
-        p["MPC_USE_HTE"] != 0, p["THR_MDL_FAC"], (0.0, 0.0, 0.0), 20.0, deg(p["MPC_YAWRAUTO_MAX"]),
+        p["MPC_USE_HTE"] != 0, p["THR_MDL_FAC"], (0.0, 0.0, 0.0), 20.0, p["MPC_VELD_LP"],
+        deg(p["MPC_YAWRAUTO_MAX"]),
         p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"])
 
 
@@ -201,7 +203,8 @@ def _ardupilot_gains(p: dict) -> LoopGains:
     if p["MOT_SPIN_MAX"] <= p["MOT_SPIN_MIN"]:
         raise ValueError("inner loops: MOT_SPIN_MAX must exceed MOT_SPIN_MIN")
     return LoopGains(
-        "ardupilot", (rate("RLL"), rate("PIT"), rate("YAW")), p["ATC_RAT_RLL_FLTD"],
+        "ardupilot", (rate("RLL"), rate("PIT"), rate("YAW")),
+        (p["ATC_RAT_RLL_FLTD"], p["ATC_RAT_PIT_FLTD"], p["ATC_RAT_YAW_FLTD"]),
         (p["ATC_ANG_RLL_P"], p["ATC_ANG_PIT_P"], p["ATC_ANG_YAW_P"]),
         (p["ATC_ACCEL_R_MAX"] * cdeg, p["ATC_ACCEL_P_MAX"] * cdeg, p["ATC_ACCEL_Y_MAX"] * cdeg),
         (rate_max("ATC_RATE_R_MAX"), rate_max("ATC_RATE_P_MAX"), rate_max("ATC_RATE_Y_MAX")), 1.0,
@@ -215,6 +218,7 @@ def _ardupilot_gains(p: dict) -> LoopGains:
         p["MOT_THST_HOVER"], p["MOT_HOVER_LEARN"] != 0, p["MOT_THST_EXPO"],
         # AC_PosControl: throttle = hover + 0.001 PID(cm/s^2): per m/s^2 that is 0.1 P, 0.1 I, 0.001 IMAX
         (0.1 * p["PSC_ACCZ_P"], 0.1 * p["PSC_ACCZ_I"], 0.001 * p["PSC_ACCZ_IMAX"]), p["PSC_ACCZ_FLTE"],
+        p["PSC_VELXY_FLTD"],
         p["ATC_SLEW_YAW"] * cdeg,
         p["WPNAV_SPEED_UP"] * cm, p["WPNAV_SPEED_DN"] * cm)
 
@@ -397,7 +401,7 @@ class InnerLoops:
         err = np.asarray(omega_sp, dtype=float) - omega
         if s.omega_prev is None:
             s.omega_prev = omega.copy()
-        alpha = dt_s / (dt_s + 1.0 / (2.0 * math.pi * g.rate_dterm_cutoff_hz))
+        alpha = dt_s / (dt_s + 1.0 / (2.0 * math.pi * np.asarray(g.rate_dterm_cutoff_hz)))
         s.domega_filt = s.domega_filt + alpha * ((omega - s.omega_prev) / dt_s - s.domega_filt)
         s.omega_prev = omega.copy()
         u = np.zeros(3)
@@ -448,7 +452,7 @@ class InnerLoops:
         vel = np.asarray(est.vel_ned_m_s, dtype=float)
         if s.vel_prev is None:
             s.vel_prev = vel.copy()
-        alpha = dt_s / (dt_s + 1.0 / (2.0 * math.pi * 5.0))   # MPC_VELD_LP / PSC_VELXY_FLTD: 5 Hz
+        alpha = dt_s / (dt_s + 1.0 / (2.0 * math.pi * g.vel_d_filt_hz))
         s.accel_filt = s.accel_filt + alpha * ((vel - s.vel_prev) / dt_s - s.accel_filt)
         alpha_z = dt_s / (dt_s + 1.0 / (2.0 * math.pi * g.acc_z_filt_hz))
         s.accel_z_filt += alpha_z * ((vel[2] - s.vel_prev[2]) / dt_s - s.accel_z_filt)

@@ -223,3 +223,13 @@ def test_an_unknown_target_is_a_one_line_error():
     loops = il.InnerLoops(il.gains_for("px4"), VEH)
     with pytest.raises(TypeError, match="unknown target tuple"):
         loops.step((0.0, 0.0, 0.0), _est(), 0.002)
+
+
+@pytest.mark.parametrize("dialect", DIALECTS)
+def test_every_parameter_reaches_the_gains(dialect):
+    base = il.gains_for(dialect)
+    only_validated = {"MOT_SPIN_MIN", "MOT_SPIN_MAX"}      # motor-command space: checked, not used by the loops
+    flags = {"MPC_USE_HTE", "MOT_HOVER_LEARN"}              # on / off
+    for name, value in il.default_params(dialect).items():
+        changed = il.gains_for(dialect, {name: 0.0 if name in flags else value + 0.01 + 0.1 * abs(value)})
+        assert (changed == base) == (name in only_validated), name
