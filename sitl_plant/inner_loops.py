@@ -93,7 +93,7 @@ class LoopGains:
     vel_max_xy_m_s: float
     vel_max_up_m_s: float
     vel_max_down_m_s: float
-    acc_max_xy_m_s2: float
+    acc_max_xy_m_s2: float      # PX4: none (its PositionControl limits only the tilt); ArduCopter g tan(ANGLE_MAX)
     tilt_max_rad: float
     thr_min_01: float
     thr_max_01: float
@@ -125,7 +125,7 @@ def _px4_defaults() -> dict:
         "MPC_XY_VEL_P_ACC": 1.8, "MPC_XY_VEL_I_ACC": 0.4, "MPC_XY_VEL_D_ACC": 0.2,
         "MPC_VELD_LP": 5.0, "MPC_Z_VEL_P_ACC": 4.0, "MPC_Z_VEL_I_ACC": 2.0, "MPC_Z_VEL_D_ACC": 0.0,
         "MPC_XY_VEL_MAX": 12.0, "MPC_Z_VEL_MAX_UP": 3.0, "MPC_Z_VEL_MAX_DN": 1.5,
-        "MPC_ACC_HOR_MAX": 5.0, "MPC_TILTMAX_AIR": 45.0,
+        "MPC_TILTMAX_AIR": 45.0,
         "MPC_THR_MIN": 0.12, "MPC_THR_MAX": 1.0, "MPC_THR_HOVER": 0.5, "MPC_USE_HTE": 1.0,
         "THR_MDL_FAC": 0.0, "MPC_YAWRAUTO_MAX": 45.0,
     }
@@ -184,7 +184,7 @@ def _px4_gains(p: dict) -> LoopGains:
         (p["MPC_XY_VEL_P_ACC"], p["MPC_XY_VEL_I_ACC"], p["MPC_XY_VEL_D_ACC"]),
         (p["MPC_Z_VEL_P_ACC"], p["MPC_Z_VEL_I_ACC"], p["MPC_Z_VEL_D_ACC"]),
         math.inf, math.inf,
-        p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"], p["MPC_ACC_HOR_MAX"],
+        p["MPC_XY_VEL_MAX"], p["MPC_Z_VEL_MAX_UP"], p["MPC_Z_VEL_MAX_DN"], math.inf,   # only the tilt limits it
         deg(p["MPC_TILTMAX_AIR"]), p["MPC_THR_MIN"], p["MPC_THR_MAX"], p["MPC_THR_HOVER"],
         p["MPC_USE_HTE"] != 0, p["THR_MDL_FAC"], (0.0, 0.0, 0.0), 20.0, p["MPC_VELD_LP"],
         deg(p["MPC_YAWRAUTO_MAX"]),
