@@ -21,7 +21,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from .dialects import PX4_DISPLAY_NAMES, Dialect, Mav
+from .dialects import Dialect, Mav
 
 NATIVE = "native"
 MOTORS_OFF = "motors_off"
@@ -122,7 +122,11 @@ STREAM_MAX_GAP_S = 0.5       # offboard setpoints at >= 2 Hz ...
 STREAM_MIN_LENGTH_S = 1.0    # ... for more than 1 s before PX4 accepts OFFBOARD
 
 PX4_ARMABLE_WITHOUT_RC = frozenset({"POSCTL", "ALTCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER",
-                                    "AUTO.MISSION", "AUTO.RTL", "AUTO.LAND"})
+                                    "AUTO.MISSION", "AUTO.RTL", "AUTO.LAND", "AUTO.PRECLAND",
+                                    "AUTO.FOLLOW_TARGET"})
+# PX4 UserModeIntention: after a disarm the vehicle returns to the last mode the user chose that is not one of these
+PX4_NOT_KEPT_AFTER_DISARM = frozenset({"AUTO.TAKEOFF", "AUTO.LAND", "AUTO.RTL", "AUTO.PRECLAND"})
+PX4_ARMING_DENIED = "Arming denied: Resolve system health failures first\t"
 ARDUCOPTER_ARMABLE = frozenset({"STABILIZE", "ACRO", "ALT_HOLD", "GUIDED", "GUIDED_NOGPS", "LOITER", "POSHOLD",
                                 "DRIFT", "SPORT", "FLOWHOLD", "THROW", "ZIGZAG", "SYSTEMID"})
 ARDUCOPTER_GUIDED = frozenset({"GUIDED", "GUIDED_NOGPS"})
@@ -172,6 +176,8 @@ class Commander:
         self.px4 = dialect.name == "px4"
         self.armed = armed
         self.mode = dialect.initial_mode
+        self._mode_after_disarm = self.mode
+        self._offboard_attitude = False           # PX4: the offboard stream engages attitude control
         self.failsafe: str | None = None        # cause of an active failsafe ("offboard", "fence", ...)
         self._resume_mode: str | None = None    # PX4 fallback failsafes give the mode back when the cause clears
         self._texts: list = []
@@ -220,26 +226,30 @@ class Commander:
             return Mav.LANDED_ON_GROUND
         if self.mode in ("AUTO.TAKEOFF",) or self._phase == "takeoff":
             return Mav.LANDED_TAKEOFF
-        if self.mode in ("AUTO.LAND", "LAND") or self._phase == "land":
+        if self.mode in ("AUTO.LAND", "LAND", "AUTO.PRECLAND") or self._phase == "land":
             return Mav.LANDED_LANDING
         return Mav.LANDED_IN_AIR
 
     @property
     def system_status(self) -> int:
-        """MAV_STATE: PX4 STANDBY disarmed / ACTIVE armed / CRITICAL armed in a failsafe; ArduCopter CRITICAL in a
+        """MAV_STATE: PX4 ACTIVE armed, CRITICAL armed in a failsafe, disarmed STANDBY if it could arm in this mode
+        else UNINIT; ArduCopter CRITICAL in a
         failsafe of any_failsafe_triggered() (battery here; a fence breach is not one), STANDBY while land_complete
         (armed or not), else ACTIVE; generic as before (ACTIVE armed, else STANDBY)."""
         if self.px4:
-            if self.armed and self.failsafe is not None:
-                return Mav.STATE_CRITICAL
-        elif self.dialect.name == "ardupilot":
+            if self.armed:
+                return Mav.STATE_CRITICAL if self.failsafe is not None else Mav.STATE_ACTIVE
+            ok = self.arming_failure(self._last_us or 0) is None
+            return Mav.STATE_STANDBY if ok else Mav.STATE_UNINIT      # measured: UNINIT while arming would fail
+        if self.dialect.name == "ardupilot":
             if self.failsafe == "battery":
                 return Mav.STATE_CRITICAL
             return Mav.STATE_STANDBY if self._landed else Mav.STATE_ACTIVE
         return Mav.STATE_ACTIVE if self.armed else Mav.STATE_STANDBY
 
     def heartbeat(self):
-        return self.dialect.heartbeat(self.mode, self.armed, self.system_status, flying=not self._landed)
+        return self.dialect.heartbeat(self.mode, self.armed, self.system_status, flying=not self._landed,
+                                      offboard_attitude=self._offboard_attitude)
 
     # -- offboard stream ------------------------------------------------------------------------------------
 
@@ -248,6 +258,8 @@ class Commander:
             self._sp_first_us = t_us
         self._sp_last_us = t_us
         self._sp = sp
+        # PX4 mavlink_receiver: attitude (not ignored), velocity or position setpoints engage attitude control
+        self._offboard_attitude = not (isinstance(sp, AttitudeSetpoint) and sp.type_mask & ATT_IGNORE_ATTITUDE)
 
     def offboard_available(self, t_us: int) -> bool:
         """Setpoints stream at >= 2 Hz (no gap over 0.5 s) for more than 1 s, the newest under 0.5 s old."""
@@ -289,7 +301,7 @@ class Commander:
 
     def _unknown_mode(self, prm):
         if self.px4:
-            return Mav.RESULT_TEMPORARILY_REJECTED, [(Mav.SEVERITY_CRITICAL, "Unsupported auto mode")]
+            return Mav.RESULT_TEMPORARILY_REJECTED, [(Mav.SEVERITY_CRITICAL, "Unsupported auto mode\t")]
         number = int(prm[1]) if math.isfinite(prm[1]) else -1
         return Mav.RESULT_FAILED, [(Mav.SEVERITY_WARNING, f"No such mode {number}")]
 
@@ -312,15 +324,17 @@ class Commander:
     def arming_failure(self, t_us: int) -> str | None:
         """The pre-arm check that fails in the current state, as the firmware words it, or None."""
         if not self._landed:                   # the simulator's rule (issue 9): arm on the ground only
-            return "Preflight Fail: Vehicle not landed" if self.px4 else "Arm: Vehicle not landed"
-        if self.px4:
+            return "Vehicle not landed" if self.px4 else "Arm: Vehicle not landed"
+        if self.px4:                           # the health checks' texts; PX4 reports them as EVENTs only
             if self.mode == "OFFBOARD" and not self.offboard_available(t_us):
-                return "Preflight Fail: No offboard signal"
+                return "No offboard signal"
             if self.mode == "AUTO.MISSION" and not self._mission_available():
-                return "Preflight Fail: No valid mission available"
+                return "No valid mission available"
             if self.mode not in PX4_ARMABLE_WITHOUT_RC:
-                return "Preflight Fail: No manual control input"
+                return "No manual control input"
             return None
+        if self.mode == "AUTO" and not self._mission_available():
+            return "Arm: Mode requires mission"
         if self.mode not in ARDUCOPTER_ARMABLE:
             return f"Arm: {self.mode} mode not armable"
         return None
@@ -331,26 +345,27 @@ class Commander:
         failure = None if forced else self.arming_failure(t_us)
         if failure is not None:
             if self.px4:
-                return Mav.RESULT_TEMPORARILY_REJECTED, [
-                    (Mav.SEVERITY_CRITICAL, failure),
-                    (Mav.SEVERITY_CRITICAL, "Arming denied: Resolve system health failures first")]
-            return Mav.RESULT_FAILED, [(Mav.SEVERITY_CRITICAL, failure)]
+                return Mav.RESULT_TEMPORARILY_REJECTED, [(Mav.SEVERITY_CRITICAL, PX4_ARMING_DENIED)]
+            texts = [(Mav.SEVERITY_CRITICAL, failure)]
+            if failure == "Arm: Mode requires mission":          # measured: both lines, in this order
+                texts.append((Mav.SEVERITY_CRITICAL, "PreArm: Mode requires mission"))
+            return Mav.RESULT_FAILED, texts
         self._set_armed(True, t_us)
         if self.px4:
-            return Mav.RESULT_ACCEPTED, [(Mav.SEVERITY_INFO, "Armed by external command")]
-        return Mav.RESULT_ACCEPTED, []
+            return Mav.RESULT_ACCEPTED, [(Mav.SEVERITY_INFO, "Armed by external command\t")]
+        return Mav.RESULT_ACCEPTED, [(Mav.SEVERITY_INFO, "Arming motors")]
 
     def _disarm(self, t_us, forced):
         if not self.armed:
             return Mav.RESULT_ACCEPTED, []
         if not forced and not self._landed:
             if self.px4:
-                return Mav.RESULT_TEMPORARILY_REJECTED, [(Mav.SEVERITY_CRITICAL, "Disarming denied: not landed")]
+                return Mav.RESULT_TEMPORARILY_REJECTED, [(Mav.SEVERITY_CRITICAL, "Disarming denied: not landed\t")]
             return Mav.RESULT_FAILED, []
         self._set_armed(False, t_us)
         if self.px4:
-            return Mav.RESULT_ACCEPTED, [(Mav.SEVERITY_INFO, "Disarmed by external command")]
-        return Mav.RESULT_ACCEPTED, []
+            return Mav.RESULT_ACCEPTED, [(Mav.SEVERITY_INFO, "Disarmed by external command\t")]
+        return Mav.RESULT_ACCEPTED, [(Mav.SEVERITY_INFO, "Disarming motors")]
 
     def _set_armed(self, armed: bool, t_us: int):
         self.armed = armed
@@ -360,6 +375,9 @@ class Commander:
             self.failsafe = None
             self._resume_mode = None
             self._phase = ""
+            if self.px4 and self.mode != self._mode_after_disarm:
+                self.mode = self._mode_after_disarm        # UserModeIntention::onDisarm
+                self._hold = None
         else:
             self._hold = None
 
@@ -373,10 +391,12 @@ class Commander:
 
     def _px4_request(self, mode, t_us):
         # PX4 UserModeIntention: any mode while disarmed (arming then checks it); armed, only a mode that can run.
+        # (printRejectMode's "Switching to ... is currently not available" goes only to Mission Planner, comp 190)
         if self.armed and not self._px4_mode_can_run(mode, t_us):
-            return Mav.RESULT_TEMPORARILY_REJECTED, [
-                (Mav.SEVERITY_CRITICAL, f"Switching to {PX4_DISPLAY_NAMES[mode]} is currently not available")]
+            return Mav.RESULT_TEMPORARILY_REJECTED, []
         self._enter(mode, t_us)
+        if mode not in PX4_NOT_KEPT_AFTER_DISARM:
+            self._mode_after_disarm = mode
         return Mav.RESULT_ACCEPTED, []
 
     def _px4_mode_can_run(self, mode, t_us) -> bool:
@@ -387,7 +407,9 @@ class Commander:
         return mode in PX4_ARMABLE_WITHOUT_RC
 
     def _ardu_request(self, mode, t_us):
-        if mode == "AUTO" and not self._mission_available():
+        # Copter::set_mode: disarmed, any mode (ignore_checks; arming checks it); armed, ModeAuto::init needs a
+        # mission.
+        if mode == "AUTO" and self.armed and not self._mission_available():
             return Mav.RESULT_FAILED, [(Mav.SEVERITY_WARNING, "Mode change to AUTO failed: init failed")]
         self._enter(mode, t_us)
         return Mav.RESULT_ACCEPTED, []
@@ -419,9 +441,11 @@ class Commander:
                 self._enter("AUTO.TAKEOFF", t_us)
                 if math.isfinite(alt_amsl):
                     self._goal_down_m = -(alt_amsl - self.home.origin_alt_amsl_m)
-                return Mav.RESULT_ACCEPTED, []
+                    return Mav.RESULT_ACCEPTED, []
+                return Mav.RESULT_ACCEPTED, [
+                    (Mav.SEVERITY_INFO, f"Using default takeoff altitude: {self.p('MIS_TAKEOFF_ALT'):.1f} m\t")]
             return Mav.RESULT_TEMPORARILY_REJECTED, [
-                (Mav.SEVERITY_CRITICAL, "Takeoff denied! Please disarm and retry")]
+                (Mav.SEVERITY_CRITICAL, "Takeoff denied! Please disarm and retry\t")]
         # ArduCopter Mode::do_user_takeoff: armed, landed, a mode with user takeoff, above the current height.
         height = prm[6]
         est_down = self._est.pos_ned_m[2] if self._est is not None else self.home.pos_ned_m[2]
@@ -437,23 +461,24 @@ class Commander:
     def _land_cmd(self, prm, t_us):
         if self.px4:
             self._enter("AUTO.LAND", t_us)
-            return Mav.RESULT_ACCEPTED, [(Mav.SEVERITY_INFO, "Landing at current position")]
+            return Mav.RESULT_ACCEPTED, [(Mav.SEVERITY_INFO, "Landing at current position\t")]
         self._enter("LAND", t_us)
         return Mav.RESULT_ACCEPTED, []
 
     def _rtl_cmd(self, prm, t_us):
         if self.px4:
             self._enter("AUTO.RTL", t_us)
-            return Mav.RESULT_ACCEPTED, [(Mav.SEVERITY_INFO, "Returning to launch")]
+            return Mav.RESULT_ACCEPTED, [(Mav.SEVERITY_INFO, "Returning to launch\t")]
         self._enter("RTL", t_us)
         return Mav.RESULT_ACCEPTED, []
 
     def _mission_start(self, prm, t_us):
         if not self._mission_available():
             if self.px4:
-                return Mav.RESULT_DENIED, [(Mav.SEVERITY_CRITICAL, "Mission start denied! No valid mission")]
+                return Mav.RESULT_DENIED, [(Mav.SEVERITY_CRITICAL, "Mission start denied! No valid mission\t")]
             return Mav.RESULT_FAILED, [(Mav.SEVERITY_WARNING, "Mode change to AUTO failed: init failed")]
         self._enter("AUTO.MISSION" if self.px4 else "AUTO", t_us)
+        self._mode_after_disarm = "AUTO.MISSION" if self.px4 else self._mode_after_disarm
         if self.px4 and not self.armed:
             result, texts = self._arm(t_us, False)       # PX4 MISSION_START arms too
             return result, texts
@@ -496,7 +521,7 @@ class Commander:
                 self._landed = True
                 self._land_detected_us = t_us
                 if self.px4 and self.armed:
-                    self._say(Mav.SEVERITY_INFO, "Landing detected")
+                    self._say(Mav.SEVERITY_INFO, "Landing detected\t")
             return
         self._landed_since_us = None
         if self._landed:
@@ -504,7 +529,7 @@ class Commander:
             if self.armed:
                 self._took_off = True
                 if self.px4:
-                    self._say(Mav.SEVERITY_INFO, "Takeoff detected")
+                    self._say(Mav.SEVERITY_INFO, "Takeoff detected\t")
 
     def _auto_disarm(self, t_us):
         """PX4: COM_DISARM_LAND s after the land detector (COM_DISARM_PRFLT s after arming without a takeoff);
@@ -515,14 +540,13 @@ class Commander:
         if self.px4:
             if self._took_off and landed_s >= self.p("COM_DISARM_LAND") > 0:
                 self._set_armed(False, t_us)
-                self._say(Mav.SEVERITY_INFO, "Disarmed by landing")
+                self._say(Mav.SEVERITY_INFO, "Disarmed by landing\t")
             elif not self._took_off and (t_us - self._armed_us) * 1e-6 >= self.p("COM_DISARM_PRFLT") > 0:
                 self._set_armed(False, t_us)
-                self._say(Mav.SEVERITY_INFO, "Disarmed by auto preflight disarming")
-        elif self._took_off and self.mode in ("LAND", "RTL"):
+                self._say(Mav.SEVERITY_INFO, "Disarmed by auto preflight disarming\t")
+        elif (self._took_off and self.mode in ("LAND", "RTL")) or landed_s >= self.p("DISARM_DELAY") > 0:
             self._set_armed(False, t_us)
-        elif landed_s >= self.p("DISARM_DELAY") > 0:
-            self._set_armed(False, t_us)
+            self._say(Mav.SEVERITY_INFO, "Disarming motors")
 
     # failsafes ------------------------------------------------------------------------------------------------
 
@@ -542,13 +566,13 @@ class Commander:
             action = int(self.p("COM_OBL_RC_ACT"))
             if action == 7:
                 self._set_armed(False, t_us)
-                self._say(Mav.SEVERITY_CRITICAL, "Failsafe activated")
+                self._say(Mav.SEVERITY_CRITICAL, "Failsafe activated\t")
                 return
             mode = self._PX4_OBL_ACTIONS.get(action, "AUTO.LAND")
             self._enter(mode, t_us)
             self.failsafe = "offboard"
             self._resume_mode = "OFFBOARD" if action in (0, 1) else None    # fallbacks clear with the cause
-            self._say(Mav.SEVERITY_CRITICAL, "Failsafe activated")
+            self._say(Mav.SEVERITY_CRITICAL, "Failsafe activated\t")
         elif self.failsafe == "offboard" and self._resume_mode and self.offboard_available(t_us):
             self._enter(self._resume_mode, t_us)
 
@@ -560,22 +584,24 @@ class Commander:
         mode = self._px4_battery_action(level) if self.px4 else self._ardu_battery_action(level)
         if mode == "DISARM":
             self._set_armed(False, t_us)
+            if not self.px4:
+                self._say(Mav.SEVERITY_INFO, "Disarming motors")
             return
         if mode is not None and mode != self.mode:
             self._enter(mode, t_us)
         if mode is not None or not self.px4:     # ArduCopter: failsafe.battery is set whatever the action
             self.failsafe = "battery"
         if mode is not None and self.px4:
-            self._say(Mav.SEVERITY_CRITICAL, "Failsafe activated")
+            self._say(Mav.SEVERITY_CRITICAL, "Failsafe activated\t")
 
     def _px4_battery_level(self) -> int:
         r = self.battery.remaining_01
         return 3 if r < self.p("BAT_EMERGEN_THR") else 2 if r < self.p("BAT_CRIT_THR") else \
             1 if r < self.p("BAT_LOW_THR") else 0
 
-    _PX4_BATTERY_WARNINGS = {1: (Mav.SEVERITY_WARNING, "Low battery level, return advised"),
-                             2: (Mav.SEVERITY_CRITICAL, "Critical battery level, land now"),
-                             3: (Mav.SEVERITY_EMERGENCY, "Emergency battery level, land immediately")}
+    _PX4_BATTERY_WARNINGS = {1: (Mav.SEVERITY_WARNING, "Low battery level, return advised\t"),
+                             2: (Mav.SEVERITY_CRITICAL, "Critical battery level, land now\t"),
+                             3: (Mav.SEVERITY_EMERGENCY, "Emergency battery level, land immediately\t")}
 
     def _px4_battery_action(self, level):
         """failsafe.cpp fromBatteryWarningActParam: COM_LOW_BAT_ACT 0 warning, 1 return, 2 land, 3 return at
@@ -618,7 +644,7 @@ class Commander:
         if self.px4:
             action = int(self.p("GF_ACTION"))        # 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land
             mode = {2: "AUTO.LOITER", 3: "AUTO.RTL", 5: "AUTO.LAND"}.get(action)
-            self._say(Mav.SEVERITY_CRITICAL, "Geofence breached")
+            self._say(Mav.SEVERITY_CRITICAL, "Geofence breached\t")
         else:
             action = int(self.p("FENCE_ACTION"))     # 0 report only, 1 RTL or land, 2 land, ...
             mode = {1: "RTL", 2: "LAND", 3: "RTL", 4: "BRAKE"}.get(action)
@@ -639,7 +665,7 @@ class Commander:
                 return target
         if mode in ("AUTO.TAKEOFF",) or self._phase == "takeoff":
             return self._takeoff_target(est, dt_s, t_us)
-        if mode in ("AUTO.LAND", "LAND"):
+        if mode in ("AUTO.LAND", "LAND", "AUTO.PRECLAND"):
             return self._land_target(est, dt_s)
         if mode in ("AUTO.RTL", "RTL"):
             return self._rtl_target(est, dt_s, t_us)

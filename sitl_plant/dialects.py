@@ -1,9 +1,10 @@
 """Autopilot dialects: HEARTBEAT identity, flight-mode tables and mode-request decoding, per firmware. Pure.
 
 `dialect_for(name)` -> `Dialect` for "px4", "ardupilot" or "generic". A dialect answers:
-- `heartbeat(mode, armed, system_status, flying)` -> `HeartbeatFields` (type, autopilot, base_mode, custom_mode,
-  system_status) exactly as that firmware fills HEARTBEAT (PX4 get_mavlink_navigation_mode, ArduCopter
-  GCS_MAVLINK_Copter::base_mode / GCS_Copter::custom_mode; `generic` is the plant's HEARTBEAT before dialects);
+- `heartbeat(mode, armed, system_status, flying, offboard_attitude)` -> `HeartbeatFields` (type, autopilot,
+  base_mode, custom_mode, system_status) exactly as that firmware fills HEARTBEAT (PX4 streams/HEARTBEAT.hpp,
+  ArduCopter GCS_MAVLINK_Copter::base_mode / GCS_Copter::custom_mode, both checked against the real firmware in
+  SITL; `generic` is the plant's HEARTBEAT before dialects);
 - `mode_from_do_set_mode(params)` / `mode_from_set_mode(base_mode, custom_mode)` -> a mode name of its table, or
   None (the firmware's own decoding of MAV_CMD_DO_SET_MODE and SET_MODE);
 - `mode_for_command(command)` (PX4: the MAV_CMD_NAV_* -> mode mapping of its commander).
@@ -86,7 +87,8 @@ class HeartbeatFields(NamedTuple):
 @dataclass(frozen=True)
 class ModeSpec:
     """One flight mode: its name, HEARTBEAT custom_mode and the base_mode flags the firmware sets in it (not
-    counting SAFETY_ARMED, and for ArduCopter not counting GUIDED_ENABLED, which depends on the flight)."""
+    counting SAFETY_ARMED, nor the flags that depend on the flight: ArduCopter's GUIDED_ENABLED, PX4 OFFBOARD's
+    STABILIZE_ENABLED)."""
     name: str
     custom_mode: int
     base_flags: int
@@ -110,7 +112,8 @@ class Dialect:
         """The mode a HEARTBEAT custom_mode stands for, or None."""
         return self._by_custom.get(custom_mode)
 
-    def heartbeat(self, mode: str, armed: bool, system_status: int, flying: bool = False) -> HeartbeatFields:
+    def heartbeat(self, mode: str, armed: bool, system_status: int, flying: bool = False,
+                  offboard_attitude: bool = False) -> HeartbeatFields:
         spec = self.modes[mode]
         base = spec.base_flags | (Mav.SAFETY_ARMED if armed else 0)
         return HeartbeatFields(self.mav_type, self.autopilot, base, spec.custom_mode, system_status)
@@ -136,12 +139,16 @@ def _uint8(x: float) -> int | None:
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# PX4: custom_mode = main_mode << 16 | sub_mode << 24 (px4_custom_mode.h); base_mode flags per nav_state from
-# src/modules/mavlink/mavlink_messages.cpp get_mavlink_navigation_mode.
+# PX4: custom_mode = main_mode << 16 | sub_mode << 24 (px4_custom_mode.h); base_mode from the control-mode flags
+# (src/modules/mavlink/streams/HEARTBEAT.hpp): MANUAL_INPUT if manual control, STABILIZE if attitude control, AUTO |
+# STABILIZE | GUIDED if auto; per nav_state the flags of mode_util getVehicleControlMode (multicopter). OFFBOARD's
+# follow the setpoints streamed: attitude, velocity or position engage attitude control (STABILIZE), body rates
+# alone do not. Measured on PX4 SITL (docs/vehicle.md).
 # ---------------------------------------------------------------------------------------------------------------
 
 PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
-PX4_SUB_AUTO = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6}
+PX4_SUB_AUTO = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6, "FOLLOW_TARGET": 8,
+                "PRECLAND": 9}
 _PX4_AUTO_FLAGS = Mav.AUTO_ENABLED | Mav.STABILIZE_ENABLED | Mav.GUIDED_ENABLED
 
 
@@ -150,16 +157,16 @@ def px4_custom_mode(main: int, sub: int = 0) -> int:
 
 
 def _px4_modes() -> dict:
-    c, man, stab, guid = Mav.CUSTOM_MODE_ENABLED, Mav.MANUAL_INPUT_ENABLED, Mav.STABILIZE_ENABLED, Mav.GUIDED_ENABLED
+    c, man, stab = Mav.CUSTOM_MODE_ENABLED, Mav.MANUAL_INPUT_ENABLED, Mav.STABILIZE_ENABLED
     table = [
-        ModeSpec("MANUAL", px4_custom_mode(1), c | man | stab),           # rotary wing: + STABILIZE
+        ModeSpec("MANUAL", px4_custom_mode(1), c | man | stab),           # rotary wing: attitude stabilised
         ModeSpec("ALTCTL", px4_custom_mode(2), c | man | stab),
-        ModeSpec("POSCTL", px4_custom_mode(3), c | man | stab | guid),
+        ModeSpec("POSCTL", px4_custom_mode(3), c | man | stab),
         ModeSpec("ACRO", px4_custom_mode(5), c | man),
-        ModeSpec("OFFBOARD", px4_custom_mode(6), c | _PX4_AUTO_FLAGS),
+        ModeSpec("OFFBOARD", px4_custom_mode(6), c),
         ModeSpec("STABILIZED", px4_custom_mode(7), c | man | stab),
     ]
-    for sub in ("TAKEOFF", "LOITER", "MISSION", "RTL", "LAND"):
+    for sub in ("TAKEOFF", "LOITER", "MISSION", "RTL", "LAND", "FOLLOW_TARGET", "PRECLAND"):
         table.append(ModeSpec("AUTO." + sub, px4_custom_mode(4, PX4_SUB_AUTO[sub]), c | _PX4_AUTO_FLAGS))
     return {m.name: m for m in table}
 
@@ -170,7 +177,14 @@ class Px4Dialect(Dialect):
     name = "px4"
     autopilot = Mav.AUTOPILOT_PX4
     modes = _px4_modes()
-    initial_mode = "POSCTL"      # commander UserModeIntention's initial nav_state (docs/vehicle.md)
+    initial_mode = "AUTO.LOITER"     # measured: without RC (COM_RC_IN_MODE 4) PX4 boots in Hold
+
+    def heartbeat(self, mode: str, armed: bool, system_status: int, flying: bool = False,
+                  offboard_attitude: bool = False) -> HeartbeatFields:
+        hb = super().heartbeat(mode, armed, system_status, flying)
+        if mode == "OFFBOARD" and offboard_attitude:
+            hb = hb._replace(base_mode=hb.base_mode | Mav.STABILIZE_ENABLED)
+        return hb
 
     _MAIN_NAMES = {v: k for k, v in PX4_MAIN.items()}
     _SUB_NAMES = {v: k for k, v in PX4_SUB_AUTO.items()}
@@ -199,7 +213,7 @@ class Px4Dialect(Dialect):
             return "AUTO.MISSION"               # Commander.cpp: AUTO without a sub mode -> mission
         sub_name = self._SUB_NAMES.get(sub)
         if sub_name is None or sub_name == "READY":
-            return None                          # "Unsupported auto mode"
+            return None                          # "Unsupported auto mode" (READY, 7 RTGS (removed), 10 VTOL, ...)
         return "AUTO." + sub_name
 
     @staticmethod
@@ -220,13 +234,6 @@ class Px4Dialect(Dialect):
         return self._COMMAND_MODES.get(int(command))
 
 
-# PX4's mode names in its STATUSTEXTs (mode_util nav_state_names), e.g. "Switching to Offboard is currently not
-# available".
-PX4_DISPLAY_NAMES = {"MANUAL": "Manual", "ALTCTL": "Altitude", "POSCTL": "Position", "ACRO": "Acro",
-                     "OFFBOARD": "Offboard", "STABILIZED": "Stabilized", "AUTO.TAKEOFF": "Takeoff",
-                     "AUTO.LOITER": "Hold", "AUTO.MISSION": "Mission", "AUTO.RTL": "Return", "AUTO.LAND": "Land"}
-
-
 # ---------------------------------------------------------------------------------------------------------------
 # ArduCopter: custom_mode = mode number (ArduCopter/mode.h Mode::Number); base_mode per GCS_MAVLink_Copter.cpp.
 # ---------------------------------------------------------------------------------------------------------------
@@ -237,10 +244,15 @@ ARDUCOPTER_MODE_NUMBERS = {
     "AVOID_ADSB": 19, "GUIDED_NOGPS": 20, "SMART_RTL": 21, "FLOWHOLD": 22, "FOLLOW": 23, "ZIGZAG": 24,
     "SYSTEMID": 25, "AUTOROTATE": 26, "AUTO_RTL": 27, "TURTLE": 28,
 }
-# Modes that run the horizontal (NE) position controller: base_mode has GUIDED_ENABLED while it is active
-# (pos_control->is_active_NE(): armed and flying; on the ground the modes run make_safe_ground_handling).
-ARDUCOPTER_NE_MODES = frozenset({"AUTO", "GUIDED", "LOITER", "RTL", "CIRCLE", "LAND", "POSHOLD", "BRAKE",
-                                 "AVOID_ADSB", "SMART_RTL", "FOLLOW", "ZIGZAG", "AUTO_RTL"})
+# base_mode has GUIDED_ENABLED while the horizontal (NE) position controller runs (pos_control->is_active_NE()).
+# Measured on ArduCopter 4.7 SITL (docs/vehicle.md): GUIDED, LOITER, LAND, AUTO set it disarmed, armed and flying
+# (their ground handling, make_safe_ground_handling, updates the NE controller too); RTL only when flying (81
+# disarmed, 217 flying); GUIDED_NOGPS only on the ground (217 armed on the ground, 209 flying: angle control);
+# STABILIZE never. The modes not measured follow the code path they share with a measured one.
+ARDUCOPTER_NE_ALWAYS = frozenset({"AUTO", "GUIDED", "LOITER", "LAND", "CIRCLE", "POSHOLD", "BRAKE", "AVOID_ADSB",
+                                  "FOLLOW", "ZIGZAG", "AUTO_RTL"})
+ARDUCOPTER_NE_FLYING = frozenset({"RTL", "SMART_RTL"})
+ARDUCOPTER_NE_GROUND = frozenset({"GUIDED_NOGPS"})
 
 
 class ArduCopterDialect(Dialect):
@@ -252,9 +264,12 @@ class ArduCopterDialect(Dialect):
              for n, v in ARDUCOPTER_MODE_NUMBERS.items()}
     initial_mode = "STABILIZE"
 
-    def heartbeat(self, mode: str, armed: bool, system_status: int, flying: bool = False) -> HeartbeatFields:
+    def heartbeat(self, mode: str, armed: bool, system_status: int, flying: bool = False,
+                  offboard_attitude: bool = False) -> HeartbeatFields:
         hb = super().heartbeat(mode, armed, system_status, flying)
-        if armed and flying and mode in ARDUCOPTER_NE_MODES:
+        flying = armed and flying
+        if mode in ARDUCOPTER_NE_ALWAYS or (flying and mode in ARDUCOPTER_NE_FLYING) \
+                or (not flying and mode in ARDUCOPTER_NE_GROUND):
             hb = hb._replace(base_mode=hb.base_mode | Mav.GUIDED_ENABLED)
         return hb
 

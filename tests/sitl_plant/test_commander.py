@@ -104,26 +104,30 @@ def streaming(sim, period_s, sp=RATES_SP):
 
 
 # -- PX4 ---------------------------------------------------------------------------------------------------------
+# Texts, results and HEARTBEATs are those of the PX4 SITL snapshot in ../shared/autopilots, read with pymavlink on
+# its GCS link (docs/vehicle.md); PX4 ends its STATUSTEXTs with a tab.
 
-def test_px4_boots_disarmed_standby_on_the_ground():
+def test_px4_boots_disarmed_in_hold_standby_on_the_ground():
     s = Sim("px4")
     assert s.step() == MOTORS_OFF
     hb = s.c.heartbeat()
-    assert (hb.autopilot, hb.custom_mode, hb.system_status) == (Mav.AUTOPILOT_PX4, 0x00030000, Mav.STATE_STANDBY)
-    assert not hb.base_mode & Mav.SAFETY_ARMED and s.c.landed_state == Mav.LANDED_ON_GROUND
+    assert (hb.autopilot, hb.base_mode, hb.custom_mode, hb.system_status) == (Mav.AUTOPILOT_PX4, 29, 0x03040000,
+                                                                               Mav.STATE_STANDBY)
+    assert s.c.landed_state == Mav.LANDED_ON_GROUND
 
 
 def test_px4_arm_and_forced_disarm_rules():
     s = Sim("px4")
     s.step()
-    assert s.command(*ARM) == (Mav.RESULT_ACCEPTED, ["Armed by external command"])
-    assert s.c.heartbeat().base_mode & Mav.SAFETY_ARMED and s.c.system_status == Mav.STATE_ACTIVE
+    assert s.command(*ARM) == (Mav.RESULT_ACCEPTED, ["Armed by external command\t"])
+    assert s.texts[-1][0] == Mav.SEVERITY_INFO
+    assert s.c.heartbeat()[2:] == (157, 0x03040000, Mav.STATE_ACTIVE)
     s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
     assert s.run(5, until=lambda x: x.pos[2] < -2.0)
-    assert s.command(*DISARM) == (Mav.RESULT_TEMPORARILY_REJECTED, ["Disarming denied: not landed"])
-    assert s.c.armed
+    assert s.command(*DISARM) == (Mav.RESULT_TEMPORARILY_REJECTED, ["Disarming denied: not landed\t"])
+    assert s.texts[-1][0] == Mav.SEVERITY_CRITICAL and s.c.armed
     assert s.command(Mav.CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0) == (Mav.RESULT_ACCEPTED,
-                                                                    ["Disarmed by external command"])
+                                                                    ["Disarmed by external command\t"])
     assert not s.c.armed and s.step() == MOTORS_OFF
 
 
@@ -131,14 +135,15 @@ def test_px4_offboard_needs_a_stream_of_2_hz_for_more_than_1_s_when_armed():
     s = Sim("px4")
     s.step()
     s.command(*ARM)
-    rejected = (Mav.RESULT_TEMPORARILY_REJECTED, ["Switching to Offboard is currently not available"])
+    rejected = (Mav.RESULT_TEMPORARILY_REJECTED, [])           # no STATUSTEXT (printRejectMode: Mission Planner only)
     assert s.command(*PX4_OFFBOARD) == rejected
     s.run(0.9, streaming(s, 0.1))
     assert s.command(*PX4_OFFBOARD) == rejected                  # 0.9 s of stream: not yet
     s.run(0.3, streaming(s, 0.1))
     assert s.command(*PX4_OFFBOARD) == (Mav.RESULT_ACCEPTED, [])
-    assert s.c.mode == "OFFBOARD" and s.c.heartbeat().custom_mode == 0x00060000
+    assert s.c.mode == "OFFBOARD"
     assert isinstance(s.step(RATES_SP), RateTarget)
+    assert s.c.heartbeat()[2:4] == (129, 0x00060000)              # body rates alone: no attitude control flag
 
 
 def test_px4_offboard_stream_below_2_hz_never_qualifies():
@@ -153,11 +158,12 @@ def test_px4_disarmed_mode_switch_is_accepted_then_arming_checks_the_mode():
     s = Sim("px4")
     s.step()
     assert s.command(*PX4_OFFBOARD) == (Mav.RESULT_ACCEPTED, [])   # UserModeIntention: any mode while disarmed
-    assert s.command(*ARM) == (Mav.RESULT_TEMPORARILY_REJECTED, [
-        "Preflight Fail: No offboard signal", "Arming denied: Resolve system health failures first"])
+    assert s.c.heartbeat()[2:] == (1, 0x00060000, Mav.STATE_UNINIT)           # measured: no flags, UNINIT
+    denied = (Mav.RESULT_TEMPORARILY_REJECTED, ["Arming denied: Resolve system health failures first\t"])
+    assert s.command(*ARM) == denied
     assert s.command(Mav.CMD_DO_SET_MODE, 1.0, 4.0, 4.0) == (Mav.RESULT_ACCEPTED, [])   # AUTO.MISSION, no mission
-    assert s.command(*ARM)[1][0] == "Preflight Fail: No valid mission available"
-    assert not s.c.armed
+    assert s.c.heartbeat()[2:] == (29, 0x04040000, Mav.STATE_UNINIT)
+    assert s.command(*ARM) == denied and not s.c.armed
     s.run(1.2, streaming(s, 0.1))
     s.command(*PX4_OFFBOARD)
     assert s.command(*ARM)[0] == Mav.RESULT_ACCEPTED
@@ -167,22 +173,35 @@ def test_px4_takeoff_hold_land_sequence_and_auto_disarm():
     s = Sim("px4")
     s.step()
     s.command(*ARM)
-    assert s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN) == (Mav.RESULT_ACCEPTED, [])
-    assert s.c.mode == "AUTO.TAKEOFF"
+    assert s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN) == (
+        Mav.RESULT_ACCEPTED, ["Using default takeoff altitude: 2.5 m\t"])
+    assert s.c.mode == "AUTO.TAKEOFF" and s.c.heartbeat()[2:4] == (157, 0x02040000)
     s.run(10, until=lambda x: x.c.mode == "AUTO.LOITER")
     assert s.c.mode == "AUTO.LOITER" and s.pos[2] == pytest.approx(-2.5, abs=0.2)      # MIS_TAKEOFF_ALT
     states = [ls for _, _, ls, _, _ in s.log]
     assert states[0] == Mav.LANDED_ON_GROUND and Mav.LANDED_TAKEOFF in states
     s.run(1.0)
     assert s.c.landed_state == Mav.LANDED_IN_AIR and s.pos[2] == pytest.approx(-2.5, abs=0.05)
-    assert s.command(Mav.CMD_NAV_LAND) == (Mav.RESULT_ACCEPTED, ["Landing at current position"])
+    assert s.command(Mav.CMD_NAV_LAND) == (Mav.RESULT_ACCEPTED, ["Landing at current position\t"])
+    assert s.c.heartbeat()[2:4] == (157, 0x06040000)
     s.run(2.0)
     assert s.c.landed_state == Mav.LANDED_LANDING
     s.run(15, until=lambda x: not x.c.armed)
-    texts = [t for _, t in s.texts]
-    assert texts == ["Armed by external command", "Takeoff detected", "Landing at current position",
-                     "Landing detected", "Disarmed by landing"]
+    assert [t for _, t in s.texts] == ["Armed by external command\t", "Using default takeoff altitude: 2.5 m\t",
+                                       "Takeoff detected\t", "Landing at current position\t", "Landing detected\t",
+                                       "Disarmed by landing\t"]
     assert s.c.landed_state == Mav.LANDED_ON_GROUND and not s.c.armed
+    assert s.c.mode == "AUTO.LOITER"          # back to the user's last lasting mode (Hold) after the disarm
+
+
+def test_px4_takeoff_to_param7_amsl():
+    s = Sim("px4")
+    s.c.home = Home((0.0, 0.0, 0.0), origin_alt_amsl_m=488.0)
+    s.step()
+    s.command(*ARM)
+    assert s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, 492.0) == (Mav.RESULT_ACCEPTED, [])
+    s.run(10, until=lambda x: x.c.mode == "AUTO.LOITER")
+    assert s.pos[2] == pytest.approx(-4.0, abs=0.2)
 
 
 def test_px4_auto_disarm_timing_after_touchdown():
@@ -195,7 +214,7 @@ def test_px4_auto_disarm_timing_after_touchdown():
     s.run(20, until=lambda x: x.landed)
     t_touch = s.t_us * 1e-6
     s.run(10, until=lambda x: not x.c.armed)
-    # land detector 1 s + COM_DISARM_LAND 2 s
+    # land detector 1 s + COM_DISARM_LAND 2 s (measured: "Landing detected" to "Disarmed by landing" 2.0 s)
     assert s.t_us * 1e-6 - t_touch == pytest.approx(3.0, abs=0.02)
 
 
@@ -205,7 +224,7 @@ def test_px4_preflight_auto_disarm():
     s.command(*ARM)
     s.run(11, until=lambda x: not x.c.armed)
     assert s.t_us * 1e-6 == pytest.approx(10.02, abs=0.02)                        # COM_DISARM_PRFLT
-    assert s.texts[-1] == (Mav.SEVERITY_INFO, "Disarmed by auto preflight disarming")
+    assert s.texts[-1] == (Mav.SEVERITY_INFO, "Disarmed by auto preflight disarming\t")
 
 
 def _px4_in_offboard(overrides=None):
@@ -223,18 +242,28 @@ def _px4_in_offboard(overrides=None):
 
 def test_px4_offboard_loss_goes_to_position_mode_after_com_of_loss_t():
     s, hover = _px4_in_offboard()
+    assert s.c.heartbeat()[2:] == (145, 0x00060000, Mav.STATE_ACTIVE)     # attitude setpoints: + STABILIZE
     s.step(hover)
     t_last = s.t_us
     s.run(3.0, until=lambda x: x.c.mode != "OFFBOARD")
-    assert s.c.mode == "POSCTL" and s.c.heartbeat().custom_mode == 0x00030000
+    assert s.c.mode == "POSCTL"
     assert 1.0 < (s.t_us - t_last) * 1e-6 <= 1.0 + DT_US * 1e-6 + 1e-9             # COM_OF_LOSS_T = 1 s
-    assert (Mav.SEVERITY_CRITICAL, "Failsafe activated") in s.texts
-    assert s.c.system_status == Mav.STATE_CRITICAL and s.c.armed
+    assert s.texts[-1] == (Mav.SEVERITY_CRITICAL, "Failsafe activated\t")
+    assert s.c.heartbeat()[2:] == (209, 0x00030000, Mav.STATE_CRITICAL)             # measured after 1.07 s
     z = s.pos[2]
     s.run(2.0)
     assert isinstance(s.target, PositionTarget) and s.pos[2] == pytest.approx(z, abs=0.05)  # position hold
     s.run(1.5, streaming(s, 0.05, hover))            # the fallback clears with its cause: back to the user's mode
     assert s.c.mode == "OFFBOARD" and s.c.failsafe is None
+
+
+def test_px4_after_a_failsafe_landing_the_vehicle_returns_to_the_users_mode():
+    s, hover = _px4_in_offboard()
+    s.run(2.0)                                        # stream stopped: POSCTL
+    s.command(Mav.CMD_NAV_LAND)
+    s.run(20, until=lambda x: not x.c.armed)
+    assert not s.c.armed and s.c.mode == "OFFBOARD"   # measured: HEARTBEAT OFFBOARD, base_mode 17, UNINIT
+    assert s.c.heartbeat()[2:] == (17, 0x00060000, Mav.STATE_UNINIT)
 
 
 @pytest.mark.parametrize("action, mode", [(3, "AUTO.RTL"), (4, "AUTO.LAND"), (5, "AUTO.LOITER")])
@@ -262,7 +291,7 @@ def test_px4_rtl_returns_home_and_lands():
     go = LocalNedSetpoint(0b110111111000, (12.0, -5.0, -3.0), (NAN,) * 3, NAN, NAN)
     s.run(8.0, streaming(s, 0.05, go))
     assert math.dist(s.pos[:2], (12.0, -5.0)) < 0.2
-    assert s.command(Mav.CMD_NAV_RETURN_TO_LAUNCH) == (Mav.RESULT_ACCEPTED, ["Returning to launch"])
+    assert s.command(Mav.CMD_NAV_RETURN_TO_LAUNCH) == (Mav.RESULT_ACCEPTED, ["Returning to launch\t"])
     s.run(40, until=lambda x: not x.c.armed)
     assert not s.c.armed and math.dist(s.pos[:2], (0.0, 0.0)) < 0.3 and s.pos[2] == 0.0
     rtl = [(ls, pos) for _, m, ls, _, pos in s.log if m == "AUTO.RTL"]
@@ -273,21 +302,24 @@ def test_px4_rtl_returns_home_and_lands():
 def test_px4_hold_by_do_set_mode_and_reposition():
     s = Sim("px4")
     s.step()
+    s.command(Mav.CMD_DO_SET_MODE, 1.0, 3.0)
     assert s.command(*PX4_HOLD) == (Mav.RESULT_ACCEPTED, [])
     assert s.c.mode == "AUTO.LOITER" and s.c.heartbeat().custom_mode == 0x03040000
     assert s.command(Mav.CMD_DO_REPOSITION, -1.0, 0.0)[0] == Mav.RESULT_UNSUPPORTED
     assert s.command(Mav.CMD_DO_REPOSITION, -1.0, 1.0) == (Mav.RESULT_ACCEPTED, [])
 
 
-def test_px4_unsupported_auto_sub_mode():
+def test_px4_auto_sub_modes_as_measured():
     s = Sim("px4")
-    assert s.command(Mav.CMD_DO_SET_MODE, 1.0, 4.0, 9.0) == (Mav.RESULT_TEMPORARILY_REJECTED,
-                                                             ["Unsupported auto mode"])
+    assert s.command(Mav.CMD_DO_SET_MODE, 1.0, 4.0, 7.0) == (Mav.RESULT_TEMPORARILY_REJECTED,
+                                                             ["Unsupported auto mode\t"])
+    assert s.command(Mav.CMD_DO_SET_MODE, 1.0, 4.0, 9.0) == (Mav.RESULT_ACCEPTED, [])     # precision landing
+    assert s.c.heartbeat().custom_mode == 0x09040000
 
 
 def test_px4_mission_start_without_mission_is_denied():
     s = Sim("px4")
-    assert s.command(Mav.CMD_MISSION_START) == (Mav.RESULT_DENIED, ["Mission start denied! No valid mission"])
+    assert s.command(Mav.CMD_MISSION_START) == (Mav.RESULT_DENIED, ["Mission start denied! No valid mission\t"])
 
 
 class StubMission:
@@ -308,7 +340,7 @@ def test_px4_mission_start_arms_and_flies_the_runner():
     mission = StubMission()
     s = Sim("px4", mission=mission)
     s.step()
-    assert s.command(Mav.CMD_MISSION_START) == (Mav.RESULT_ACCEPTED, ["Armed by external command"])
+    assert s.command(Mav.CMD_MISSION_START) == (Mav.RESULT_ACCEPTED, ["Armed by external command\t"])
     assert s.c.mode == "AUTO.MISSION" and s.c.armed and mission.started == [s.t_us]
     s.run(6.0)
     assert math.dist(s.pos, (3.0, 4.0, -2.0)) < 0.05
@@ -316,7 +348,8 @@ def test_px4_mission_start_arms_and_flies_the_runner():
 
 
 def test_arming_only_on_the_ground():
-    for dialect, text in (("px4", "Preflight Fail: Vehicle not landed"), ("ardupilot", "Arm: Vehicle not landed")):
+    for dialect, text in (("px4", "Arming denied: Resolve system health failures first\t"),
+                          ("ardupilot", "Arm: Vehicle not landed")):
         s = Sim(dialect)
         s.pos = [0.0, 0.0, -10.0]
         s.step()
@@ -330,7 +363,7 @@ def test_px4_geofence_breach_holds():
     go = LocalNedSetpoint(0b110111000111, (NAN,) * 3, (2.0, 0.0, 0.0), NAN, NAN)
     s.run(5.0, streaming(s, 0.05, go), until=lambda x: x.c.mode != "OFFBOARD")
     assert s.c.mode == "AUTO.LOITER" and 5.0 < s.pos[0] < 5.1
-    assert (Mav.SEVERITY_CRITICAL, "Geofence breached") in s.texts and s.c.system_status == Mav.STATE_CRITICAL
+    assert (Mav.SEVERITY_CRITICAL, "Geofence breached\t") in s.texts and s.c.system_status == Mav.STATE_CRITICAL
 
 
 # -- ArduCopter --------------------------------------------------------------------------------------------------
@@ -359,10 +392,24 @@ def test_ardupilot_arms_in_guided_nogps_and_stays_standby_on_the_ground():
     s = Sim("ardupilot")
     s.step()
     s.command(ARDU_MODE, 1.0, 20.0)
-    assert s.command(*ARM) == (Mav.RESULT_ACCEPTED, [])
+    assert s.command(*ARM) == (Mav.RESULT_ACCEPTED, ["Arming motors"])
     s.step()
     assert s.c.armed and s.c.system_status == Mav.STATE_STANDBY          # land_complete: STANDBY though armed
     assert s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0)[0] == Mav.RESULT_FAILED   # no user takeoff
+
+
+def test_ardupilot_auto_without_mission_as_measured():
+    s = Sim("ardupilot")
+    s.step()
+    assert s.command(ARDU_MODE, 1.0, 3.0) == (Mav.RESULT_ACCEPTED, [])             # disarmed: any mode
+    assert s.command(*ARM) == (Mav.RESULT_FAILED, ["Arm: Mode requires mission", "PreArm: Mode requires mission"])
+    s.command(ARDU_MODE, 1.0, 4.0)
+    s.command(*ARM)
+    s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5.0)
+    s.run(3.0)
+    assert s.command(ARDU_MODE, 1.0, 3.0) == (Mav.RESULT_FAILED, ["Mode change to AUTO failed: init failed"])
+    assert s.texts[-1] == (Mav.SEVERITY_WARNING, "Mode change to AUTO failed: init failed")
+    assert s.c.mode == "GUIDED"
 
 
 def test_ardupilot_unknown_mode_number():
@@ -397,6 +444,7 @@ def test_ardupilot_disarm_delay_after_arming_on_the_ground():
     s.command(*ARM)
     s.run(11, until=lambda x: not x.c.armed)
     assert s.t_us * 1e-6 == pytest.approx(10.01, abs=0.02)              # DISARM_DELAY 10 s
+    assert s.texts[-1] == (Mav.SEVERITY_INFO, "Disarming motors")
 
 
 def test_ardupilot_forced_disarm_in_the_air():
@@ -406,7 +454,7 @@ def test_ardupilot_forced_disarm_in_the_air():
     s.command(*ARM)
     s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0)
     s.run(3.0)
-    assert s.command(Mav.CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0) == (Mav.RESULT_ACCEPTED, [])
+    assert s.command(Mav.CMD_COMPONENT_ARM_DISARM, 0.0, 21196.0) == (Mav.RESULT_ACCEPTED, ["Disarming motors"])
     assert s.step() == MOTORS_OFF
 
 
@@ -533,12 +581,12 @@ def test_px4_low_battery_actions(act, mode):
     s.run(10, until=lambda x: x.c.mode == "AUTO.LOITER")
     assert s.run(30, until=lambda x: x.c.battery.remaining_01 < 0.069)
     texts = [t for _, t in s.texts]
-    assert "Low battery level, return advised" in texts
+    assert "Low battery level, return advised\t" in texts
     assert s.c.mode == mode
     if act == 0:
-        assert "Critical battery level, land now" in texts and s.c.failsafe is None
+        assert "Critical battery level, land now\t" in texts and s.c.failsafe is None
     else:
-        assert texts[-1] == "Failsafe activated" and s.c.system_status == Mav.STATE_CRITICAL
+        assert texts[-1] == "Failsafe activated\t" and s.c.system_status == Mav.STATE_CRITICAL
 
 
 ARDU_BAT = {"BATT_LOW_VOLT": 14.5, "BATT_CRT_VOLT": 0.0, "BATT_LOW_TIMER": 10.0, "BATT_FS_CRT_ACT": 0}

@@ -57,7 +57,8 @@ def _wire(hb):
 
 PX4_NAMES = {"MANUAL": "MANUAL", "ALTCTL": "ALTCTL", "POSCTL": "POSCTL", "ACRO": "ACRO", "OFFBOARD": "OFFBOARD",
              "STABILIZED": "STABILIZED", "AUTO.TAKEOFF": "TAKEOFF", "AUTO.LOITER": "LOITER",
-             "AUTO.MISSION": "MISSION", "AUTO.RTL": "RTL", "AUTO.LAND": "LAND"}
+             "AUTO.MISSION": "MISSION", "AUTO.RTL": "RTL", "AUTO.LAND": "LAND", "AUTO.FOLLOW_TARGET": "FOLLOWME",
+             "AUTO.PRECLAND": "UNKNOWN"}      # mavutil has no name for precision landing (PX4 SITL shows the same)
 
 
 @pytest.mark.parametrize("mode", sorted(PX4_NAMES))
@@ -70,19 +71,29 @@ def test_px4_heartbeat_names_every_mode(mode, armed):
     assert bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED) == armed
 
 
-def test_px4_custom_mode_and_flags_as_its_mavlink_module_sets_them():
+def test_px4_custom_mode_and_flags_as_its_heartbeat_stream_sets_them():
+    """streams/HEARTBEAT.hpp: MANUAL_INPUT if manual control, STABILIZE if attitude control, AUTO|STABILIZE|GUIDED
+    if auto; values marked * measured on PX4 SITL."""
     d = dialect_for("px4")
     c, man, stab, guid, auto = 1, 64, 16, 8, 4
     expected = {"MANUAL": (0x00010000, c | man | stab), "ALTCTL": (0x00020000, c | man | stab),
-                "POSCTL": (0x00030000, c | man | stab | guid), "ACRO": (0x00050000, c | man),
-                "OFFBOARD": (0x00060000, c | auto | stab | guid), "STABILIZED": (0x00070000, c | man | stab),
-                "AUTO.TAKEOFF": (0x02040000, c | auto | stab | guid), "AUTO.LOITER": (0x03040000, c | auto | stab | guid),
-                "AUTO.MISSION": (0x04040000, c | auto | stab | guid), "AUTO.RTL": (0x05040000, c | auto | stab | guid),
-                "AUTO.LAND": (0x06040000, c | auto | stab | guid)}
+                "POSCTL": (0x00030000, c | man | stab),                                          # * 209 armed
+                "ACRO": (0x00050000, c | man), "OFFBOARD": (0x00060000, c),                      # * 1 disarmed
+                "STABILIZED": (0x00070000, c | man | stab),
+                "AUTO.TAKEOFF": (0x02040000, c | auto | stab | guid),                             # * 157 armed
+                "AUTO.LOITER": (0x03040000, c | auto | stab | guid),                              # * 29, 157
+                "AUTO.MISSION": (0x04040000, c | auto | stab | guid),                             # * 29
+                "AUTO.RTL": (0x05040000, c | auto | stab | guid),
+                "AUTO.LAND": (0x06040000, c | auto | stab | guid),                                # * 157
+                "AUTO.FOLLOW_TARGET": (0x08040000, c | auto | stab | guid),
+                "AUTO.PRECLAND": (0x09040000, c | auto | stab | guid)}                            # * 157
+    assert set(expected) == set(d.modes)
     for mode, (custom, base) in expected.items():
         hb = d.heartbeat(mode, False, Mav.STATE_STANDBY)
         assert (hb.custom_mode, hb.base_mode) == (custom, base), mode
         assert d.heartbeat(mode, True, Mav.STATE_ACTIVE).base_mode == base | 128
+    assert d.heartbeat("OFFBOARD", True, Mav.STATE_ACTIVE, offboard_attitude=True).base_mode == 145    # *
+    assert d.heartbeat("OFFBOARD", False, Mav.STATE_UNINIT, offboard_attitude=True).base_mode == 17    # *
 
 
 @pytest.mark.parametrize("name", sorted(ARDUCOPTER_MODE_NUMBERS))
@@ -100,14 +111,19 @@ def test_arducopter_mode_numbers_are_mavutils():
         assert acm[number] == name
 
 
-def test_arducopter_base_mode_flags():
+# HEARTBEAT base_mode of ArduCopter V4.7.0-dev SITL (../shared/autopilots), read with pymavlink:
+# (mode, armed, flying) -> base_mode
+ARDUCOPTER_MEASURED = {("STABILIZE", False, False): 81, ("GUIDED", False, False): 89, ("GUIDED", True, False): 217,
+                       ("GUIDED", True, True): 217, ("GUIDED_NOGPS", False, False): 89,
+                       ("GUIDED_NOGPS", True, False): 217, ("GUIDED_NOGPS", True, True): 209,
+                       ("LOITER", False, False): 89, ("LOITER", True, True): 217, ("LAND", False, False): 89,
+                       ("RTL", False, False): 81, ("RTL", True, True): 217, ("AUTO", False, False): 89}
+
+
+def test_arducopter_base_mode_flags_as_measured_on_arducopter_sitl():
     d = dialect_for("ardupilot")
-    base = 1 | 16 | 64                                    # CUSTOM | STABILIZE | MANUAL_INPUT, always
-    assert d.heartbeat("GUIDED", False, Mav.STATE_STANDBY).base_mode == base
-    assert d.heartbeat("GUIDED", True, Mav.STATE_STANDBY).base_mode == base | 128        # armed on the ground
-    assert d.heartbeat("GUIDED", True, Mav.STATE_ACTIVE, flying=True).base_mode == base | 128 | 8
-    assert d.heartbeat("GUIDED_NOGPS", True, Mav.STATE_ACTIVE, flying=True).base_mode == base | 128  # no NE control
-    assert d.heartbeat("STABILIZE", True, Mav.STATE_ACTIVE, flying=True).base_mode == base | 128
+    for (mode, armed, flying), base in ARDUCOPTER_MEASURED.items():
+        assert d.heartbeat(mode, armed, Mav.STATE_ACTIVE, flying=flying).base_mode == base, (mode, armed, flying)
 
 
 @pytest.mark.parametrize("armed", [False, True])
@@ -130,6 +146,8 @@ def test_px4_do_set_mode_decoding():
     assert d.mode_from_do_set_mode((1, 4, 0, 0, 0, 0, 0)) == "AUTO.MISSION"     # AUTO without a sub mode
     assert d.mode_from_do_set_mode((129, 3, 0, 0, 0, 0, 0)) == "POSCTL"         # armed flag in param1 too
     assert d.mode_from_do_set_mode((1, 4, 7, 0, 0, 0, 0)) is None               # "Unsupported auto mode"
+    assert d.mode_from_do_set_mode((1, 4, 1, 0, 0, 0, 0)) is None               # READY
+    assert d.mode_from_do_set_mode((1, 4, 9, 0, 0, 0, 0)) == "AUTO.PRECLAND"
     assert d.mode_from_do_set_mode((1, 9, 0, 0, 0, 0, 0)) is None
     assert d.mode_from_do_set_mode((NAN, 6, 0, 0, 0, 0, 0)) is None
     assert d.mode_from_do_set_mode((64 | 16, 0, 0, 0, 0, 0, 0)) == "STABILIZED"  # base mode only
@@ -148,7 +166,7 @@ def test_px4_set_mode_round_trips_mavutils_mode_request():
     """pymavlink's set_mode_px4 (what MAVProxy sends) decodes to the mode its name stands for."""
     d = dialect_for("px4")
     for name, (base, main, sub) in mavutil.px4_map.items():
-        if name in ("RTGS", "FOLLOWME", "RATTITUDE"):
+        if name in ("RTGS", "RATTITUDE"):
             continue
         got = d.mode_from_do_set_mode((base, main, sub, 0, 0, 0, 0))
         assert PX4_NAMES[got] == name
