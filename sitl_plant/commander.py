@@ -108,7 +108,7 @@ class GeofenceBox:
 
 PX4_PARAMS = ("COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_DISARM_LAND", "COM_DISARM_PRFLT", "MIS_TAKEOFF_ALT",
               "MPC_TKO_SPEED", "MPC_LAND_SPEED", "MPC_Z_V_AUTO_DN", "MPC_LAND_ALT1", "MPC_LAND_ALT2",
-              "MPC_XY_CRUISE", "RTL_RETURN_ALT", "RTL_LAND_DELAY", "GF_ACTION")
+              "MPC_XY_CRUISE", "RTL_RETURN_ALT", "RTL_CONE_ANG", "RTL_LAND_DELAY", "GF_ACTION")
 ARDUPILOT_PARAMS = ("GUID_OPTIONS", "GUID_TIMEOUT", "DISARM_DELAY", "PILOT_SPEED_UP", "LAND_SPEED",
                     "LAND_ALT_LOW", "WPNAV_SPEED_DN", "WPNAV_SPEED", "RTL_ALT", "RTL_LOIT_TIME", "FENCE_ACTION")
 PX4_BATTERY_PARAMS = ("BAT_LOW_THR", "BAT_CRIT_THR", "BAT_EMERGEN_THR", "COM_LOW_BAT_ACT")
@@ -436,16 +436,15 @@ class Commander:
 
     def _takeoff(self, prm, t_us):
         if self.px4:
+            # measured: accepted on the ground and in the air (a new climb from where it is)
             alt_amsl = prm[6]
-            if self.mode == "AUTO.TAKEOFF" or self._landed:
-                self._enter("AUTO.TAKEOFF", t_us)
-                if math.isfinite(alt_amsl):
-                    self._goal_down_m = -(alt_amsl - self.home.origin_alt_amsl_m)
-                    return Mav.RESULT_ACCEPTED, []
-                return Mav.RESULT_ACCEPTED, [
-                    (Mav.SEVERITY_INFO, f"Using default takeoff altitude: {self.p('MIS_TAKEOFF_ALT'):.1f} m\t")]
-            return Mav.RESULT_TEMPORARILY_REJECTED, [
-                (Mav.SEVERITY_CRITICAL, "Takeoff denied! Please disarm and retry\t")]
+            self._enter("AUTO.TAKEOFF", t_us)
+            self._hold = None
+            if math.isfinite(alt_amsl):
+                self._goal_down_m = -(alt_amsl - self.home.origin_alt_amsl_m)
+                return Mav.RESULT_ACCEPTED, []
+            return Mav.RESULT_ACCEPTED, [
+                (Mav.SEVERITY_INFO, f"Using default takeoff altitude: {self.p('MIS_TAKEOFF_ALT'):.1f} m\t")]
         # ArduCopter Mode::do_user_takeoff: armed, landed, a mode with user takeoff, above the current height.
         height = prm[6]
         est_down = self._est.pos_ned_m[2] if self._est is not None else self.home.pos_ned_m[2]
@@ -640,11 +639,20 @@ class Commander:
             return "DISARM"                   # Copter::handle_battery_failsafe: landed -> disarm
         return self._ARDU_BATTERY_ACTIONS.get(act, "LAND")
 
+    def _px4_fence_text(self) -> str:
+        """Geofence.cpp: the measured horizontal text (no tab); the height one reconstructed."""
+        home_down, down = self.home.pos_ned_m[2], self._est.pos_ned_m[2]
+        if home_down - down > self.fence.max_height_m:
+            return "Geofence: exceeding maximum altitude"
+        return "Geofence: exceeding maximum distance to Home"
+
     def _fence_breach(self, t_us):
         if self.px4:
             action = int(self.p("GF_ACTION"))        # 0 none, 1 warning, 2 hold, 3 return, 4 terminate, 5 land
             mode = {2: "AUTO.LOITER", 3: "AUTO.RTL", 5: "AUTO.LAND"}.get(action)
-            self._say(Mav.SEVERITY_CRITICAL, "Geofence breached\t")
+            self._say(Mav.SEVERITY_CRITICAL, self._px4_fence_text())
+            if mode is not None:
+                self._say(Mav.SEVERITY_CRITICAL, "Failsafe activated\t")
         else:
             action = int(self.p("FENCE_ACTION"))     # 0 report only, 1 RTL or land, 2 land, ...
             mode = {1: "RTL", 2: "LAND", 3: "RTL", 4: "BRAKE"}.get(action)
@@ -716,16 +724,34 @@ class Commander:
                                    vel_ff_ned_m_s=(0.0, 0.0, v))
         return self._hold
 
+    def _rtl_return_height_m(self, est) -> float:
+        """Height above home RTL returns at: ArduCopter RTL_ALT; PX4 RTL_RETURN_ALT, lower near home inside the
+        cone of half-angle RTL_CONE_ANG (measured: 9 m above home from about 9 m away, cone 45 deg)."""
+        if not self.px4:
+            return self.p("RTL_ALT") / 100.0
+        dist = math.dist(est.pos_ned_m[:2], self.home.pos_ned_m[:2])
+        cone = math.radians(self.p("RTL_CONE_ANG"))
+        if cone <= 0.0:
+            return self.p("RTL_RETURN_ALT")
+        return min(self.p("RTL_RETURN_ALT"), dist / math.tan(cone))
+
+    def _rtl_start(self, est):
+        home = self.home.pos_ned_m
+        height = self._rtl_return_height_m(est)
+        self._goal_down_m = min(home[2] - height, est.pos_ned_m[2])   # climb only if below the return altitude
+        if self.px4:
+            alt = self.home.origin_alt_amsl_m - self._goal_down_m
+            above = home[2] - self._goal_down_m
+            self._say(Mav.SEVERITY_INFO, f"RTL: start return at {alt:.0f} m ({above:.0f} m above destination)\t")
+
     def _rtl_target(self, est, dt_s, t_us) -> PositionTarget:
         home = self.home.pos_ned_m
         if self.px4:
-            return_down, speed = home[2] - self.p("RTL_RETURN_ALT"), self.p("MPC_XY_CRUISE")
-            climb = self.p("MPC_TKO_SPEED")
+            speed, climb = self.p("MPC_XY_CRUISE"), self.p("MPC_TKO_SPEED")
         else:
-            return_down, speed = home[2] - self.p("RTL_ALT") / 100.0, self.p("WPNAV_SPEED") / 100.0
-            climb = self.p("PILOT_SPEED_UP") / 100.0
+            speed, climb = self.p("WPNAV_SPEED") / 100.0, self.p("PILOT_SPEED_UP") / 100.0
         if self._hold is None:
-            self._goal_down_m = min(return_down, est.pos_ned_m[2])    # climb only if below the return altitude
+            self._rtl_start(est)
         hold = self._hold_target(est)
         if self._phase == "climb":
             down = max(hold.pos_ned_m[2] - climb * dt_s, self._goal_down_m)
@@ -743,6 +769,8 @@ class Commander:
             return self._hold
         if self._phase == "loiter" and t_us < self._phase_until_us:
             return self._hold
+        if self._phase != "land" and self.px4:
+            self._say(Mav.SEVERITY_INFO, "RTL: land at destination\t")
         self._phase = "land"
         return self._land_target(est, dt_s)
 

@@ -14,7 +14,7 @@ from sitl_plant.dialects import Mav, dialect_for
 PX4_DEFAULTS = {"COM_OF_LOSS_T": 1.0, "COM_OBL_RC_ACT": 0, "COM_DISARM_LAND": 2.0, "COM_DISARM_PRFLT": 10.0,
                 "MIS_TAKEOFF_ALT": 2.5, "MPC_TKO_SPEED": 1.5, "MPC_LAND_SPEED": 0.7, "MPC_Z_V_AUTO_DN": 1.5,
                 "MPC_LAND_ALT1": 10.0, "MPC_LAND_ALT2": 5.0, "MPC_XY_CRUISE": 5.0, "RTL_RETURN_ALT": 60.0,
-                "RTL_DESCEND_ALT": 30.0, "RTL_LAND_DELAY": 0.0, "GF_ACTION": 2}
+                "RTL_CONE_ANG": 45.0, "RTL_LAND_DELAY": 0.0, "GF_ACTION": 2}
 ARDU_DEFAULTS = {"GUID_OPTIONS": 0, "GUID_TIMEOUT": 3.0, "DISARM_DELAY": 10, "PILOT_SPEED_UP": 250,
                  "LAND_SPEED": 50, "LAND_ALT_LOW": 1000, "WPNAV_SPEED_DN": 150, "WPNAV_SPEED": 1000,
                  "RTL_ALT": 1500, "RTL_LOIT_TIME": 5000, "FENCE_ACTION": 1}
@@ -286,17 +286,35 @@ def test_px4_offboard_targets_follow_the_setpoint_kind():
     assert s.step(pos) == PositionTarget((5.0, 0.0, -3.0), 0.5, (0.0, 0.0, 0.0))
 
 
-def test_px4_rtl_returns_home_and_lands():
-    s, hover = _px4_in_offboard({"RTL_RETURN_ALT": 5.0})
+@pytest.mark.parametrize("return_alt_m, climb_to_m", [(5.0, 5.0), (60.0, 13.0)])
+def test_px4_rtl_returns_home_and_lands(return_alt_m, climb_to_m):
+    """Return at RTL_RETURN_ALT, lower inside the 45 deg cone (13 m away: 13 m); texts as PX4 SITL gave them."""
+    s, hover = _px4_in_offboard({"RTL_RETURN_ALT": return_alt_m})
+    s.c.home = Home((0.0, 0.0, 0.0), origin_alt_amsl_m=490.0)
     go = LocalNedSetpoint(0b110111111000, (12.0, -5.0, -3.0), (NAN,) * 3, NAN, NAN)
     s.run(8.0, streaming(s, 0.05, go))
     assert math.dist(s.pos[:2], (12.0, -5.0)) < 0.2
     assert s.command(Mav.CMD_NAV_RETURN_TO_LAUNCH) == (Mav.RESULT_ACCEPTED, ["Returning to launch\t"])
-    s.run(40, until=lambda x: not x.c.armed)
+    s.run(60, until=lambda x: not x.c.armed)
     assert not s.c.armed and math.dist(s.pos[:2], (0.0, 0.0)) < 0.3 and s.pos[2] == 0.0
     rtl = [(ls, pos) for _, m, ls, _, pos in s.log if m == "AUTO.RTL"]
-    assert min(pos[2] for _, pos in rtl) == pytest.approx(-5.0, abs=0.35)     # climbed to RTL_RETURN_ALT first
+    assert min(pos[2] for _, pos in rtl) == pytest.approx(-climb_to_m, abs=0.35)   # climbed first
     assert max(ls for ls, _ in rtl) == Mav.LANDED_LANDING
+    texts = [t for _, t in s.texts]
+    start = f"RTL: start return at {490 + climb_to_m:.0f} m ({climb_to_m:.0f} m above destination)\t"
+    assert texts[texts.index("Returning to launch\t"):] == [
+        "Returning to launch\t", start, "RTL: land at destination\t", "Landing detected\t", "Disarmed by landing\t"]
+
+
+def test_px4_takeoff_in_the_air_is_a_new_climb():
+    s = Sim("px4")
+    s.step()
+    s.command(*ARM)
+    s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
+    s.run(10, until=lambda x: x.c.mode == "AUTO.LOITER")
+    assert s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN) == (
+        Mav.RESULT_ACCEPTED, ["Using default takeoff altitude: 2.5 m\t"])     # measured: accepted in the air
+    assert s.c.mode == "AUTO.TAKEOFF"
 
 
 def test_px4_hold_by_do_set_mode_and_reposition():
@@ -363,7 +381,9 @@ def test_px4_geofence_breach_holds():
     go = LocalNedSetpoint(0b110111000111, (NAN,) * 3, (2.0, 0.0, 0.0), NAN, NAN)
     s.run(5.0, streaming(s, 0.05, go), until=lambda x: x.c.mode != "OFFBOARD")
     assert s.c.mode == "AUTO.LOITER" and 5.0 < s.pos[0] < 5.1
-    assert (Mav.SEVERITY_CRITICAL, "Geofence breached\t") in s.texts and s.c.system_status == Mav.STATE_CRITICAL
+    assert s.texts[-2:] == [(Mav.SEVERITY_CRITICAL, "Geofence: exceeding maximum distance to Home"),
+                            (Mav.SEVERITY_CRITICAL, "Failsafe activated\t")]              # as PX4 SITL said
+    assert s.c.heartbeat()[2:] == (157, 0x03040000, Mav.STATE_CRITICAL)
 
 
 # -- ArduCopter --------------------------------------------------------------------------------------------------
@@ -586,7 +606,7 @@ def test_px4_low_battery_actions(act, mode):
     if act == 0:
         assert "Critical battery level, land now\t" in texts and s.c.failsafe is None
     else:
-        assert texts[-1] == "Failsafe activated\t" and s.c.system_status == Mav.STATE_CRITICAL
+        assert "Failsafe activated\t" in texts and s.c.system_status == Mav.STATE_CRITICAL
 
 
 ARDU_BAT = {"BATT_LOW_VOLT": 14.5, "BATT_CRT_VOLT": 0.0, "BATT_LOW_TIMER": 10.0, "BATT_FS_CRT_ACT": 0}
