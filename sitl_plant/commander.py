@@ -284,8 +284,9 @@ class Commander:
         if c == Mav.CMD_DO_SET_MODE:
             mode = self.dialect.mode_from_do_set_mode(prm)
             return self._unknown_mode(prm) if mode is None else self.request_mode(mode, t_us)
-        handler = {Mav.CMD_NAV_TAKEOFF: self._takeoff, Mav.CMD_NAV_LAND: self._land_cmd,
-                   Mav.CMD_NAV_RETURN_TO_LAUNCH: self._rtl_cmd, Mav.CMD_MISSION_START: self._mission_start,
+        if c in self._MODE_COMMANDS:
+            return self._mode_command(c, t_us)
+        handler = {Mav.CMD_NAV_TAKEOFF: self._takeoff, Mav.CMD_MISSION_START: self._mission_start,
                    Mav.CMD_DO_REPOSITION: self._reposition}.get(c)
         return None if handler is None else handler(prm, t_us)
 
@@ -457,19 +458,14 @@ class Commander:
         self._hold = None
         return Mav.RESULT_ACCEPTED, []
 
-    def _land_cmd(self, prm, t_us):
-        if self.px4:
-            self._enter("AUTO.LAND", t_us)
-            return Mav.RESULT_ACCEPTED, [(Mav.SEVERITY_INFO, "Landing at current position\t")]
-        self._enter("LAND", t_us)
-        return Mav.RESULT_ACCEPTED, []
+    # NAV_LAND / NAV_RETURN_TO_LAUNCH: (PX4 mode, PX4's INFO text, ArduCopter mode); both always accepted
+    _MODE_COMMANDS = {Mav.CMD_NAV_LAND: ("AUTO.LAND", "Landing at current position\t", "LAND"),
+                      Mav.CMD_NAV_RETURN_TO_LAUNCH: ("AUTO.RTL", "Returning to launch\t", "RTL")}
 
-    def _rtl_cmd(self, prm, t_us):
-        if self.px4:
-            self._enter("AUTO.RTL", t_us)
-            return Mav.RESULT_ACCEPTED, [(Mav.SEVERITY_INFO, "Returning to launch\t")]
-        self._enter("RTL", t_us)
-        return Mav.RESULT_ACCEPTED, []
+    def _mode_command(self, command, t_us):
+        px4_mode, px4_text, ardu_mode = self._MODE_COMMANDS[command]
+        self._enter(px4_mode if self.px4 else ardu_mode, t_us)
+        return Mav.RESULT_ACCEPTED, [(Mav.SEVERITY_INFO, px4_text)] if self.px4 else []
 
     def _mission_start(self, prm, t_us):
         if not self._mission_available():

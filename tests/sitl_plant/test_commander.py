@@ -107,6 +107,14 @@ def streaming(sim, period_s, sp=RATES_SP):
 # Texts, results and HEARTBEATs are those of the PX4 SITL snapshot in ../shared/autopilots, read with pymavlink on
 # its GCS link (docs/vehicle.md); PX4 ends its STATUSTEXTs with a tab.
 
+def _px4_take_off(s):
+    """Arm and take off to MIS_TAKEOFF_ALT; returns once in Hold."""
+    s.step()
+    s.command(*ARM)
+    s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
+    s.run(10, until=lambda x: x.c.mode == "AUTO.LOITER")
+
+
 def test_px4_boots_disarmed_in_hold_standby_on_the_ground():
     s = Sim("px4")
     assert s.step() == MOTORS_OFF
@@ -206,10 +214,7 @@ def test_px4_takeoff_to_param7_amsl():
 
 def test_px4_auto_disarm_timing_after_touchdown():
     s = Sim("px4")
-    s.step()
-    s.command(*ARM)
-    s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
-    s.run(10, until=lambda x: x.c.mode == "AUTO.LOITER")
+    _px4_take_off(s)
     s.command(Mav.CMD_NAV_LAND)
     s.run(20, until=lambda x: x.landed)
     t_touch = s.t_us * 1e-6
@@ -229,10 +234,7 @@ def test_px4_preflight_auto_disarm():
 
 def _px4_in_offboard(overrides=None):
     s = Sim("px4", overrides)
-    s.step()
-    s.command(*ARM)
-    s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
-    s.run(10, until=lambda x: x.c.mode == "AUTO.LOITER")
+    _px4_take_off(s)
     hover = AttitudeSetpoint(0, LEVEL, (0.0, 0.0, 0.0), 0.5)
     s.run(1.5, streaming(s, 0.05, hover))
     assert s.command(*PX4_OFFBOARD)[0] == Mav.RESULT_ACCEPTED
@@ -308,10 +310,7 @@ def test_px4_rtl_returns_home_and_lands(return_alt_m, climb_to_m):
 
 def test_px4_takeoff_in_the_air_is_a_new_climb():
     s = Sim("px4")
-    s.step()
-    s.command(*ARM)
-    s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
-    s.run(10, until=lambda x: x.c.mode == "AUTO.LOITER")
+    _px4_take_off(s)
     assert s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN) == (
         Mav.RESULT_ACCEPTED, ["Using default takeoff altitude: 2.5 m\t"])     # measured: accepted in the air
     assert s.c.mode == "AUTO.TAKEOFF"
@@ -595,10 +594,7 @@ def _battery(start, armed_current_a=36.0):
 @pytest.mark.parametrize("act, mode", [(0, "AUTO.LOITER"), (1, "AUTO.RTL"), (2, "AUTO.LAND"), (3, "AUTO.RTL")])
 def test_px4_low_battery_actions(act, mode):
     s = Sim("px4", {**PX4_BAT, "COM_LOW_BAT_ACT": act}, battery=_battery(0.2))
-    s.step()
-    s.command(*ARM)
-    s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, NAN, NAN, NAN, NAN)
-    s.run(10, until=lambda x: x.c.mode == "AUTO.LOITER")
+    _px4_take_off(s)
     assert s.run(30, until=lambda x: x.c.battery.remaining_01 < 0.069)
     texts = [t for _, t in s.texts]
     assert "Low battery level, return advised\t" in texts
