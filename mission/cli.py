@@ -3,7 +3,6 @@
 (the k-means training flight of SF-iDOBC, which `offboard-ctrl` runs when it is given no centres)."""
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -15,7 +14,8 @@ from vehicle_interface.mission_files import resolve_mission
 from offboard_ctrl.selection import add_rbf_arguments, check_controller, controller_arg
 from vehicle_interface.waypoints import MissionError
 from sitl_plant.config import ConfigError as PlantConfigError
-from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
+from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter, Parser, flag_type
+from vehicle_interface.yamlconfig import Count, Positive, Seed
 
 from . import experiments as ex
 from . import launcher
@@ -110,7 +110,7 @@ def cmd_export(args) -> int:
 
 
 def build_parser():
-    p = argparse.ArgumentParser(prog="sitl-mission", description=__doc__, formatter_class=HelpFormatter,
+    p = Parser(prog="sitl-mission", description=__doc__, formatter_class=HelpFormatter,
                                 epilog=RELATIVE_PATHS)
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("repro", help="the paper's experiments in-process: SF, SF-DOBC, SF-iDOBC over seeds",
@@ -120,9 +120,9 @@ def build_parser():
                    help="default: the plant config's (force)")
     r.add_argument("--wind", choices=("none", "light", "moderate", "severe"), default="light")
     r.add_argument("--seeds", type=ex.seeds_arg, default=list(range(1, 11)), help="e.g. 1-10 (default) or 1,4,9")
-    r.add_argument("--duration-s", type=float, default=None,
+    r.add_argument("--duration-s", type=flag_type(Positive, "number"), default=None,
                    help="hold the last waypoint until this time (default: the mission's own length)")
-    r.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="worker processes (default: all cores)")
+    r.add_argument("--jobs", type=flag_type(Count, "count"), default=os.cpu_count() or 1, help="worker processes (default: all cores)")
     r.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     r.add_argument("--plant-config", default=None, help="plant YAML (default: the packaged one)")
     r.add_argument("--controller-config", default=None, help="controller YAML (default: the packaged one)")
@@ -135,7 +135,7 @@ def build_parser():
                                              "flight on an independent wind, k-means on its errors; writes YAML",
                        formatter_class=HelpFormatter, epilog=RELATIVE_PATHS)
     t.add_argument("mission", help="a mission file or a packaged mission: hover, square")
-    t.add_argument("--seed", type=int, default=1, help="the flight's seed (the training wind is derived from it)")
+    t.add_argument("--seed", type=flag_type(Seed, "seed"), default=1, help="the flight's seed (the training wind is derived from it)")
     t.add_argument("--wind", choices=("none", "light", "moderate", "severe"), default="light")
     t.add_argument("--coupling", choices=("force", "matched"), default=None, help="default: the plant config's")
     t.add_argument("--plant-config", default=None, help="plant YAML (default: the packaged one)")
@@ -165,6 +165,9 @@ def main(argv=None) -> int:
         return args.func(args)
     except (PlantConfigError, CtrlConfigError, MissionError) as exc:
         print(f"sitl-mission: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:          # a path the user gave that cannot be read or written
+        print(f"sitl-mission: {exc.filename or ''}: {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("sitl-mission: interrupted", file=sys.stderr)

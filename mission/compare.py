@@ -30,7 +30,8 @@ from sitl_plant.plant import PlantSim
 
 from . import experiments as ex
 from .batch import BatchTask, batch_unsupported, run_batch_task
-from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
+from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter, flag_type
+from vehicle_interface.yamlconfig import Count, Positive
 
 from .executors import EXECUTORS, make_executor
 from .inprocess import fly, start_state, train_centres, with_turbulence
@@ -520,11 +521,11 @@ def _csv_list(text: str):
 
 
 def add_common_run_options(p, jobs_help="worker processes (default: all cores)"):
-    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help=jobs_help)
+    p.add_argument("--jobs", type=flag_type(Count, "count"), default=os.cpu_count() or 1, help=jobs_help)
     p.add_argument("--executor", choices=EXECUTORS, default="process",
                    help="process: local process pool (default); serial: this process; dask, ray: see --address")
     p.add_argument("--address", default=None, help="dask scheduler or ray cluster address (default: local)")
-    p.add_argument("--chunksize", type=int, default=1, help="seeds per task, scalar engine (default 1)")
+    p.add_argument("--chunksize", type=flag_type(Count, "count"), default=1, help="seeds per task, scalar engine (default 1)")
     p.add_argument("--engine", choices=ENGINES, default="auto",
                    help="batch: many seeds per numpy step, one task per worker; scalar: one flight at a time "
                         "(the code the processes run); auto (default): batch from 8 seeds per worker, unless the "
@@ -549,7 +550,7 @@ def add_parser(sub):
     p.add_argument("--wind", choices=("none", "light", "moderate", "severe"), default="light")
     p.add_argument("--axes", type=_csv_list, default=None,
                    help="default: x,y,z plus psi when the mission commands a heading change")
-    p.add_argument("--duration-s", type=float, default=None,
+    p.add_argument("--duration-s", type=flag_type(Positive, "number"), default=None,
                    help="hold the last waypoint until this time (default: the mission's own length)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of tables")
     p.add_argument("--boxplot", default=None, metavar="FILE.png",

@@ -30,7 +30,8 @@ from offboard_ctrl.selection import RECOMMENDED_ADAPTATION, add_rbf_arguments, c
 from vehicle_interface.mission_files import resolve_mission_path
 from vehicle_interface.waypoints import load_mission
 from sitl_plant.config import load_plant_config
-from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
+from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter, flag_type
+from vehicle_interface.yamlconfig import Positive, Seed
 from vehicle_interface.vehicle import load_vehicle
 
 from .experiments import growth_warnings, same_seed_baseline, weight_growth
@@ -43,6 +44,10 @@ from .metrics import iae_per_axis
 
 class LaunchError(RuntimeError):
     """A child process failed; the message carries its exit code and last output lines."""
+
+
+class LaunchUsageError(LaunchError):
+    """A flag's value cannot be used (e.g. a --log-dir that cannot be written): exit 2."""
 
 
 def free_udp_port() -> int:
@@ -276,6 +281,17 @@ def _supervise(children, timeout_s: float, tick=None) -> None:
         time.sleep(0.05)
 
 
+def _make_run_dir(run: Path, plan) -> None:
+    """The run folder with its mission.yaml (so `sitl-mission plot RUN` draws the reference); LaunchUsageError
+    naming --log-dir if it cannot be written."""
+    try:
+        run.mkdir(parents=True, exist_ok=True)
+        (run / "mission.yaml").write_text(mission_yaml(plan))
+    except (OSError, ValueError) as exc:       # ValueError: a NUL in the path
+        raise LaunchUsageError(f"--log-dir {run}: cannot write the run folder: "
+                               f"{getattr(exc, 'strerror', None) or exc}") from None
+
+
 def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lockstep", wind: str | None = None,
                     coupling: str | None = None, seed: int = 1, run_dir: str | None = None,
                     plant_config: str | None = None, controller_config: str | None = None,
@@ -299,8 +315,7 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
         raise LaunchError(str(exc)) from None
     stamp = datetime.now(timezone.utc).strftime("%Y%m%dT%H%M%S")
     run = Path(run_dir) if run_dir else Path("runs") / f"fly-{stamp}-{plan.name}-{controller}-seed{seed}"
-    run.mkdir(parents=True, exist_ok=True)
-    (run / "mission.yaml").write_text(mission_yaml(plan))     # so `sitl-mission plot RUN` draws the reference
+    _make_run_dir(run, plan)
     ctrl_args = []
     if controller == ControllerKind.SF_IDOBC:
         if progress:
@@ -507,7 +522,7 @@ def cmd_fly(args) -> int:
                               None if args.json else sys.stderr)
     except LaunchError as exc:
         print(f"sitl-mission fly: {exc}", file=sys.stderr)
-        return 1
+        return 2 if isinstance(exc, LaunchUsageError) else 1
     shape = {res["experiment"]: {res["controller"]: {"iae_mean": res["iae"],
                                                      "iae_std": {k: 0.0 for k in res["iae"]}}}}
     if args.json:
@@ -546,13 +561,13 @@ def register(sub):
                    help="turbulence preset (default: light, as repro; with --plant-config: that file's wind)")
     f.add_argument("--coupling", choices=("force", "matched"), default=None,
                    help="how the wind enters the model (default: the plant config's, force)")
-    f.add_argument("--seed", type=int, default=1)
+    f.add_argument("--seed", type=flag_type(Seed, "seed"), default=1)
     f.add_argument("--json", action="store_true", help="print the IAE as one JSON object")
     f.add_argument("--log-dir", default=None,
                    help="run folder, relative to the current folder (default ./runs/fly-<time>-<mission>-...)")
     f.add_argument("--plant-config", default=None, help="plant YAML (default: the packaged one)")
     f.add_argument("--controller-config", default=None, help="controller YAML (default: the packaged one)")
-    f.add_argument("--timeout-s", type=float, default=None,
+    f.add_argument("--timeout-s", type=flag_type(Positive, "number"), default=None,
                    help="wall-time limit for the whole flight (default: 120 s plus the mission's length, 3x it in "
                         "realtime)")
     f.add_argument("--lockstep-wait", choices=("auto", "spin", "block"), default="auto",

@@ -36,7 +36,8 @@ from vehicle_interface.mission_files import resolve_mission
 from vehicle_interface.waypoints import MissionError, MissionPlan
 from sitl_plant.config import load_plant_config
 
-from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
+from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter, flag_type
+from vehicle_interface.yamlconfig import Count
 from vehicle_interface.vehicle import load_vehicle
 
 from .logs import LogError, read_controller, read_groundtruth, read_meta, read_mission, theta_norms
@@ -423,7 +424,7 @@ def add_parser(sub):
                                                   "(default: the controller names in the logs)")
     p.add_argument("--out", default="plots", help="output directory, relative to the current folder (default ./plots)")
     p.add_argument("--mission", default=None, help="packaged mission name or file (default: the one in the logs)")
-    p.add_argument("--dpi", type=int, default=110)
+    p.add_argument("--dpi", type=flag_type(Count, "count"), default=110)
     p.set_defaults(func=cmd_plot)
     return p
 

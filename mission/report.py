@@ -38,7 +38,8 @@ from sitl_plant.config import PlantConfig
 
 from . import compare as cmp
 from . import experiments as ex
-from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
+from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter, flag_type
+from vehicle_interface.yamlconfig import Count, Seed
 from .inprocess import training_seed
 from .logs import flight_dir, read_groundtruth
 from .statistics import reduction_pct
@@ -445,8 +446,8 @@ def add_parser(sub):
     p.add_argument("--mission", type=_mission_override, action="append", default=[], metavar="EXPERIMENT=FILE",
                    help="fly FILE instead of the packaged mission of an experiment (e.g. for quick tests)")
     p.add_argument("--wind", choices=("none", "light", "moderate", "severe"), default="light")
-    p.add_argument("--trajectory-seed", type=int, default=None, help="seed of the flight figures (default: the first)")
-    p.add_argument("--dpi", type=int, default=100)
+    p.add_argument("--trajectory-seed", type=flag_type(Seed, "seed"), default=None, help="seed of the flight figures (default: the first)")
+    p.add_argument("--dpi", type=flag_type(Count, "count"), default=100)
     cmp.add_common_run_options(p)
     p.set_defaults(func=cmd_report)
     return p

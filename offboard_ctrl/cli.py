@@ -19,9 +19,9 @@ import time
 from datetime import datetime, timezone
 from pathlib import Path
 
-import yaml
-
-from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
+from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter, Parser, flag_type
+from vehicle_interface.yamlconfig import (ListenPort, MavId, NonNegative, Positive, RateHz, Seed, parse_yaml,
+                                         read_text)
 from vehicle_interface.transport import TransportError, UdpTransport, parse_address
 from vehicle_interface.vehicle import load_vehicle
 
@@ -42,7 +42,7 @@ class UsageError(Exception):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=PROG, formatter_class=HelpFormatter, epilog=RELATIVE_PATHS,
+    p = Parser(prog=PROG, formatter_class=HelpFormatter, epilog=RELATIVE_PATHS,
                                 description="Offboard feedback-linearizing quadrotor controller "
                                 "(SF / SF-DOBC / SF-iDOBC) for a MAVLink vehicle over UDP.")
     p.add_argument("--config", help="controller YAML (default: the packaged controller.yaml)")
@@ -54,21 +54,22 @@ def build_parser() -> argparse.ArgumentParser:
     add_rbf_arguments(p)
     p.add_argument("--centres", help="RBF centres YAML (keys x, y, z, psi: {centres, widths}) for SF-iDOBC; "
                                      "default: trained here by the k-means training flight `sitl-mission fly` runs")
-    p.add_argument("--seed", type=int, default=1, help="without --centres: the wind seed of the training flight "
+    p.add_argument("--seed", type=flag_type(Seed, "seed"), default=1, help="without --centres: the wind seed of the training flight "
                                                       "(the plant's --seed, so the centres equal fly's)")
     p.add_argument("--wind", choices=("none", "light", "moderate", "severe"), default="light",
                    help="without --centres: the training flight's turbulence ")
-    p.add_argument("--listen-port", type=int, default=14540, help="UDP port to receive telemetry on")
+    p.add_argument("--listen-port", type=flag_type(ListenPort, "port"), default=14540,
+                   help="UDP port to receive telemetry on (0: a free port the OS picks)")
     p.add_argument("--host", default="127.0.0.1", help="address to bind")
     p.add_argument("--vehicle-address", help="HOST:PORT of the vehicle (default: learnt from its datagrams)")
-    p.add_argument("--system-id", type=int, default=2, help="our MAVLink system id")
-    p.add_argument("--target-system", type=int, default=1, help="the vehicle's MAVLink system id")
+    p.add_argument("--system-id", type=flag_type(MavId, "id"), default=2, help="our MAVLink system id")
+    p.add_argument("--target-system", type=flag_type(MavId, "id"), default=1, help="the vehicle's MAVLink system id")
     p.add_argument("--log-dir", help="log directory (default ./runs/ctrl-<UTC timestamp>)")
-    p.add_argument("--peer-timeout-s", type=float, default=10.0,
+    p.add_argument("--peer-timeout-s", type=flag_type(Positive, "number"), default=10.0,
                    help="exit 3 after this many wall seconds without telemetry")
-    p.add_argument("--nominal-rate-hz", type=float, default=500.0,
+    p.add_argument("--nominal-rate-hz", type=flag_type(RateHz, "number"), default=500.0,
                    help="the vehicle's frame rate, for the controller's first step")
-    p.add_argument("--spin-wait-wall-s", type=float, default=0.0, metavar="S",
+    p.add_argument("--spin-wait-wall-s", type=flag_type(NonNegative, "number"), default=0.0, metavar="S",
                    help="poll for the next frame S wall seconds before sleeping (0: sleep at once; for a lockstep "
                         "vehicle on another CPU only)")
     return p
@@ -88,13 +89,7 @@ def vehicle_address(text: str | None) -> tuple | None:
 
 
 def load_centres(path: str) -> RbfCentres:
-    try:
-        with open(path) as fh:
-            data = yaml.safe_load(fh)
-    except OSError as exc:
-        raise UsageError(f"{path}: cannot read centres: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise UsageError(f"{path}: centres are not valid YAML: {str(exc).splitlines()[0]}") from None
+    data = parse_yaml(read_text(path, UsageError), f"{path}: centres", UsageError)
     if not isinstance(data, dict):
         raise UsageError(f"{path}: centres: expected a mapping with keys x, y, z, psi")
     try:
@@ -145,9 +140,7 @@ def setup(args):
     name = args.controller or cfg.controller
     centres = load_centres(args.centres) if args.centres else None
     plan = resolve_mission(args.mission)
-    if args.peer_timeout_s <= 0 or args.nominal_rate_hz <= 0:
-        raise UsageError("--peer-timeout-s and --nominal-rate-hz must be positive")
-    if not 0.0 <= args.spin_wait_wall_s <= 0.05:        # also false for NaN
+    if args.spin_wait_wall_s > 0.05:
         raise UsageError("--spin-wait-wall-s must be between 0 and 0.05 s")
     address = vehicle_address(args.vehicle_address)
     log_dir = Path(args.log_dir) if args.log_dir else default_log_dir()

@@ -8,10 +8,11 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
-from typing import Literal, get_args, get_type_hints
+from typing import Annotated, Literal, get_args, get_type_hints
 
 from vehicle_interface.vehicle import packaged_vehicle_path
-from vehicle_interface.yamlconfig import ConfigError, load_config, resolve_named_file
+from vehicle_interface.yamlconfig import (Count, ConfigError, Length, NonNegative, NonNegativeInt, Positive, Range,
+                                         load_config, resolve_named_file)
 
 from .kinds import ControllerKind
 
@@ -20,27 +21,31 @@ CONTROLLER_NAMES = ControllerKind.names()     # the Literal of ControllerConfig.
 
 @dataclass(frozen=True)
 class Gains:
-    """v_o = -K w + G R (Eq. 16) per channel."""
-    k_xyz: tuple[float, ...]
-    g_xyz: float
-    k_psi: tuple[float, ...]
-    g_psi: float
+    """v_o = -K w + G R (Eq. 16) per channel. K = [k0 .. k_{n-1}] must place the poles of s^n + k_{n-1} s^(n-1)
+    + .. + k0 in the open left half-plane (the packaged (s + 2)^4 and (s + 1)^2): Eq. (30)'s P > 0, on which the
+    stability proof of Section 3 rests, exists only then; its coefficients are then all positive. G > 0: the
+    reference enters with the sign that makes the output follow it (G = k0 gives a unit steady-state gain)."""
+    k_xyz: Annotated[tuple[Positive, ...], Length(4)]
+    g_xyz: Positive
+    k_psi: Annotated[tuple[Positive, ...], Length(2)]
+    g_psi: Positive
 
     def validate(self):
-        if len(self.k_xyz) != 4 or len(self.k_psi) != 2:
-            raise ValueError("k_xyz needs 4 gains and k_psi 2")
+        from .rbf import closed_loop_poles
+        for name in ("k_xyz", "k_psi"):
+            poles = closed_loop_poles(getattr(self, name))
+            if max(poles.real) >= 0:
+                raise ValueError(f"{name}: {list(getattr(self, name))} leaves a closed-loop pole at "
+                                 f"{complex(poles[poles.real.argmax()]):.3g} (the poles must have negative real parts: "
+                                 "e.g. the coefficients of (s + 2)^4)")
 
 
 @dataclass(frozen=True)
 class ObserverConfig:
     """Eqs. (18)-(22) with L = L_d B^+; the jerk row of w uses a dirty derivative of the accel residual."""
-    l_d_xyz: float
-    l_d_psi: float
-    jerk_filter_time_constant_s: float
-
-    def validate(self):
-        if self.l_d_xyz <= 0 or self.l_d_psi <= 0 or self.jerk_filter_time_constant_s <= 0:
-            raise ValueError("observer gains and the filter time constant must be positive")
+    l_d_xyz: Positive            # observer gain L_d > 0: the error dynamics e' = -L_d e decay
+    l_d_psi: Positive
+    jerk_filter_time_constant_s: Positive
 
 
 @dataclass(frozen=True)
@@ -51,18 +56,18 @@ class RbfConfig:
     """
     activation: Literal["paper", "gaussian"]   # paper: exp(-|e-mu|/eta) as printed; gaussian: exp(-|e-mu|^2/(2 eta^2))
     adaptation: Literal["paper", "sigma", "emod", "projection", "deadzone"]   # paper: Eq. (36) as printed
-    lambda_xyz: float
-    lambda_psi: float
-    q_diag_xyz: tuple[float, ...]
-    q_diag_psi: tuple[float, ...]
-    neurons: int
-    kmeans_seed_offset: int                    # the k-means RNG is seeded with seed + this
-    width_floor: float                          # widths of degenerate clusters are raised to this
-    sigma: float | None = None                 # sigma:      Theta' = lambda (S eP - sigma Theta)
-    emod_gain: float | None = None             # emod:       Theta' = lambda (S eP - emod_gain |eP| Theta)
-    theta_max: float | None = None             # projection: ||Theta|| <= theta_max
-    deadzone_e: float | None = None            # deadzone:   adapt only while sqrt(e^T P e) > deadzone_e
-    step_normalization: float | None = None    # robust laws: step / (1 + c h lambda ||S||^2), c = this / g_crit
+    lambda_xyz: Positive                       # learning rates > 0: Eq. (36) descends the Lyapunov function
+    lambda_psi: Positive
+    q_diag_xyz: Annotated[tuple[Positive, ...], Length(4)]    # Q > 0 of Eq. (30)
+    q_diag_psi: Annotated[tuple[Positive, ...], Length(2)]
+    neurons: Count
+    kmeans_seed_offset: NonNegativeInt         # the k-means RNG is seeded with seed + this
+    width_floor: Positive                      # widths of degenerate clusters are raised to this
+    sigma: NonNegative | None = None                 # sigma:      Theta' = lambda (S eP - sigma Theta)
+    emod_gain: NonNegative | None = None             # emod:       Theta' = lambda (S eP - emod_gain |eP| Theta)
+    theta_max: Positive | None = None              # projection: ||Theta|| <= theta_max
+    deadzone_e: NonNegative | None = None            # deadzone:   adapt only while sqrt(e^T P e) > deadzone_e
+    step_normalization: NonNegative | None = None    # robust laws: step / (1 + c h lambda ||S||^2), c = this / g_crit
 
     LAW_PARAMETER = {"sigma": "sigma", "emod": "emod_gain", "projection": "theta_max", "deadzone": "deadzone_e"}
 
@@ -71,15 +76,6 @@ class RbfConfig:
         return getattr(self, self.LAW_PARAMETER[self.adaptation])
 
     def validate(self):
-        if len(self.q_diag_xyz) != 4 or len(self.q_diag_psi) != 2 or min(self.q_diag_xyz + self.q_diag_psi) <= 0:
-            raise ValueError("q_diag_xyz needs 4 and q_diag_psi 2 positive numbers")
-        if self.neurons < 1 or self.width_floor <= 0:
-            raise ValueError("neurons >= 1 and width_floor > 0")
-        for name in ("sigma", "emod_gain", "deadzone_e", "step_normalization"):
-            if getattr(self, name) is not None and getattr(self, name) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
-        if self.theta_max is not None and self.theta_max <= 0:
-            raise ValueError(f"theta_max must be > 0, got {self.theta_max}")
         if self.adaptation != "paper":
             for name in (self.LAW_PARAMETER[self.adaptation], "step_normalization"):
                 if getattr(self, name) is None:
@@ -89,9 +85,9 @@ class RbfConfig:
 
 @dataclass(frozen=True)
 class GuardConfig:
-    min_thrust_n: float          # Delta is singular at zero thrust
-    max_tilt_deg: float          # ... and at 90 degrees of roll
-    stale_after_s: float         # telemetry older than this (in its own time stamps): hold a safe setpoint
+    min_thrust_n: Positive       # Delta is singular at zero thrust
+    max_tilt_deg: Annotated[float, Range(gt=0, lt=90, why="Delta is singular at 90 degrees of roll")]
+    stale_after_s: Positive         # telemetry older than this (in its own time stamps): hold a safe setpoint
 
 
 @dataclass(frozen=True)

@@ -45,6 +45,14 @@ def chain_matrices(n: int):
     return a, b
 
 
+def closed_loop_poles(k_gains):
+    """Eigenvalues of A - B K for one channel (K = [k0 .. k_{n-1}]): the roots of s^n + k_{n-1} s^(n-1) + .. + k0.
+    Eq. (30) has a positive definite P, and the loop is stable, only if all have a negative real part."""
+    n = len(k_gains)
+    a, b = chain_matrices(n)
+    return np.linalg.eigvals(a - b @ np.asarray(k_gains, float).reshape(1, n))
+
+
 def lyapunov_p(k_gains, q_diag):
     """P of Eq. (30) for the closed loop A - B K."""
     n = len(k_gains)

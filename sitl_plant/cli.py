@@ -28,7 +28,8 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
-from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
+from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter, Parser, flag_type
+from vehicle_interface.yamlconfig import ListenPort, NonNegative, Positive, Seed
 from vehicle_interface.vehicle import load_vehicle
 
 from .config import ConfigError, WindConfig, load_plant_config
@@ -51,44 +52,23 @@ def _triple(text: str) -> tuple:
     return vals
 
 
-def _finite(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"expected a finite number, got {text!r}")
-    return v
-
-
-def _positive(text: str) -> float:
-    v = _finite(text)
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}")
-    return v
+_finite = flag_type(float, "number")
+_positive = flag_type(Positive, "number")
+_port = flag_type(ListenPort, "port")
+_seed = flag_type(Seed, "seed")
 
 
 def _give_up(text: str) -> float:
     return math.inf if text == "never" else _positive(text)
 
 
-def _port(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
-    if not 0 <= v < 65536:
-        raise argparse.ArgumentTypeError(f"port out of range: {text!r}")
-    return v
-
-
 def run_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="sitl-plant", formatter_class=HelpFormatter, epilog=RELATIVE_PATHS,
         description="Simulated quadrotor (the paper's model under Dryden wind) speaking MAVLink 2 over UDP. "
                     "Subcommand: 'sitl-plant wind --help' samples the Dryden model to CSV.")
     p.add_argument("--config", help="plant YAML (default: the packaged plant.yaml)")
-    p.add_argument("--seed", type=int, help="RNG seed (wind and IMU noise; default: the config's seed)")
+    p.add_argument("--seed", type=_seed, help="RNG seed (wind and IMU noise; default: the config's seed)")
     p.add_argument("--wind", choices=("none", "light", "moderate", "severe"),
                    help="turbulence preset (default: the config's wind)")
     p.add_argument("--coupling", choices=("force", "matched"),
@@ -122,7 +102,7 @@ def run_parser() -> argparse.ArgumentParser:
     p.add_argument("--give-up-after-wall-s", type=_give_up, metavar="S|never",
                    help="exit 3 after S wall seconds without the controller's answer (default: the config's "
                         "clock.give_up_after_wall_s in lockstep, never in realtime)")
-    p.add_argument("--spin-wait-wall-s", type=_finite, metavar="S",
+    p.add_argument("--spin-wait-wall-s", type=flag_type(NonNegative, "number"), metavar="S",
                    help="lockstep: poll for the controller's answer S wall seconds before sleeping (0: sleep at "
                         "once; only worth it when the controller has a CPU of its own; default: the config's "
                         "clock.spin_wait_wall_s)")
@@ -130,18 +110,18 @@ def run_parser() -> argparse.ArgumentParser:
 
 
 def wind_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = Parser(
         prog="sitl-plant wind", formatter_class=HelpFormatter, epilog=RELATIVE_PATHS,
         description="Sample the MIL-F-8785C low-altitude Dryden gust (frozen field, distance V*dt per step) and "
                     "the linear-drag force F = drag * gust (WindConfig's default drag) to CSV, in the gust "
                     "axes u, v, w. Columns: time_s,gust_u_m_s,gust_v_m_s,gust_w_m_s,force_x_n,force_y_n,force_z_n.")
-    p.add_argument("--altitude-m", type=_finite, required=True)
-    p.add_argument("--w20-kt", type=_finite, required=True, help="wind speed at 20 ft (light 15, moderate 30, "
+    p.add_argument("--altitude-m", type=flag_type(NonNegative, "number"), required=True)
+    p.add_argument("--w20-kt", type=flag_type(NonNegative, "number"), required=True, help="wind speed at 20 ft (light 15, moderate 30, "
                                                                   "severe 45)")
-    p.add_argument("--airspeed-m-s", type=_finite, required=True)
+    p.add_argument("--airspeed-m-s", type=flag_type(NonNegative, "number"), required=True)
     p.add_argument("--dt", type=_positive, required=True, help="time step (s)")
-    p.add_argument("--seconds", type=_finite, required=True)
-    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--seconds", type=flag_type(NonNegative, "number"), required=True)
+    p.add_argument("--seed", type=_seed, required=True)
     p.add_argument("--out", required=True, help="output CSV")
     return p
 
@@ -208,14 +188,21 @@ def build_config(args) -> tuple:
         source = args.config or "the packaged plant.yaml"
         raise UsageError(f"--spin-wait-wall-s {args.spin_wait_wall_s!r}: {exc} (clock.resend_after_wall_s is "
                          f"{clock.resend_after_wall_s!r} in {source})") from None
-    from vehicle_interface.transport import parse_address
-    try:
-        if parse_address(cfg.mavlink.controller_address) is None:
-            raise ValueError("the controller address cannot be 'none'")
-        parse_address(cfg.mavlink.gcs_address)
-    except ValueError as exc:
-        raise UsageError(str(exc)) from None
+    _check_addresses(cfg.mavlink, args)
     return cfg, load_vehicle(cfg.vehicle), start
+
+
+def _check_addresses(mav, args) -> None:
+    """UsageError naming the flag, or the file and the key, of an unusable controller or GCS address."""
+    from vehicle_interface.transport import parse_address
+    source = args.config or "the packaged plant.yaml"
+    for key, flag in (("controller_address", "--controller-address"), ("gcs_address", "--gcs-address")):
+        where = flag if getattr(args, key) is not None else f"{source}: mavlink.{key}"
+        try:
+            if parse_address(getattr(mav, key)) is None and key == "controller_address":
+                raise ValueError("the controller address cannot be 'none'")
+        except ValueError as exc:
+            raise UsageError(f"{where}: {exc}") from None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -229,7 +216,13 @@ class Start:
 def mission_start(args) -> Start:
     """The start pose, duration and home from --mission or --start-ned/--start-yaw-deg; UsageError if both."""
     if args.mission is None:
-        return Start(args.start_ned or Start.ned_m, args.start_yaw_deg or 0.0, args.duration_s)
+        from vehicle_interface.frames import zup_from_ned
+        from vehicle_interface.waypoints import FlightBox
+        ned = args.start_ned or Start.ned_m
+        problem = FlightBox().problem(zup_from_ned(ned))
+        if problem is not None:
+            raise UsageError(f"--start-ned {','.join(f'{v:g}' for v in ned)}: the start {problem}")
+        return Start(ned, args.start_yaw_deg or 0.0, args.duration_s)
     if args.start_ned is not None or args.start_yaw_deg is not None:
         raise UsageError("give --mission or --start-ned/--start-yaw-deg, not both")
     from vehicle_interface.frames import ned_from_zup
@@ -323,19 +316,20 @@ def sample_wind(altitude_m, w20_kt, airspeed_m_s, dt_s, seconds, seed):
 
 def wind_main(argv) -> int:
     args = wind_parser().parse_args(argv)
-    if args.airspeed_m_s < 0 or args.seconds < 0 or args.w20_kt < 0:
-        print("sitl-plant wind: --airspeed-m-s, --seconds and --w20-kt must be >= 0", file=sys.stderr)
-        return EXIT_USAGE
     rows = sample_wind(args.altitude_m, args.w20_kt, args.airspeed_m_s, args.dt, args.seconds, args.seed)
     out = Path(args.out)
-    if out.parent != Path(""):
-        out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out, "w", newline="") as f:
-        w = csv.writer(f, lineterminator="\n")
-        w.writerow(WIND_COLUMNS)
-        fmt = "%.17g"
-        for r in rows:
-            w.writerow([fmt % v for v in r])
+    try:
+        if out.parent != Path(""):
+            out.parent.mkdir(parents=True, exist_ok=True)
+        with open(out, "w", newline="") as f:
+            w = csv.writer(f, lineterminator="\n")
+            w.writerow(WIND_COLUMNS)
+            fmt = "%.17g"
+            for r in rows:
+                w.writerow([fmt % v for v in r])
+    except OSError as exc:
+        print(f"sitl-plant wind: --out {out}: cannot write: {exc.strerror}", file=sys.stderr)
+        return EXIT_USAGE
     print(f"wind: {out} ({len(rows)} rows)")
     return 0
 

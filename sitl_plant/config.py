@@ -12,7 +12,9 @@ from typing import Literal
 
 from vehicle_interface.geo import DEFAULT_HOME
 from vehicle_interface.vehicle import packaged_vehicle_path
-from vehicle_interface.yamlconfig import ConfigError, load_config, resolve_named_file
+from vehicle_interface.yamlconfig import (ConfigError, LatitudeDeg, ListenPort, LongitudeDeg, MavId, NonNegative,
+                                         NonNegativeVec3, Positive, PositiveVec3, RateHz, RateOrOffHz, Seed, Vec3,
+                                         load_config, resolve_named_file)
 
 __all__ = ["ConfigError", "PlantConfig", "WindConfig", "ImuConfig", "MavlinkConfig", "ClockConfig",
            "load_plant_config", "default_path"]
@@ -22,19 +24,19 @@ __all__ = ["ConfigError", "PlantConfig", "WindConfig", "ImuConfig", "MavlinkConf
 class WindConfig:
     """Dryden gusts (MIL-F-8785C low altitude) + mean wind + test disturbances, all world-frame forces."""
     turbulence: Literal["none", "light", "moderate", "severe", "custom"]
-    w20_kt: float | None = None                 # overrides the preset's W20 when set
-    sigma_uvw_m_s: tuple[float, ...] | None = None   # turbulence: custom
-    length_uvw_m: tuple[float, ...] | None = None    # turbulence: custom
-    altitude_m: float | None = None             # None: the vehicle's height above home, each step
-    airspeed_floor_m_s: float = 1.0
+    w20_kt: NonNegative | None = None           # overrides the preset's W20 when set
+    sigma_uvw_m_s: NonNegativeVec3 | None = None     # turbulence: custom
+    length_uvw_m: PositiveVec3 | None = None         # turbulence: custom
+    altitude_m: NonNegative | None = None             # None: the vehicle's height above home, each step
+    airspeed_floor_m_s: Positive = 1.0
     advection: Literal["mean_wind", "air_relative"] = "mean_wind"   # the speed that carries the field past
-    mean_speed_m_s: float = 0.0
+    mean_speed_m_s: NonNegative = 0.0
     mean_from_deg: float = 0.0                  # meteorological: the direction the wind blows FROM
-    drag_n_s_m: tuple[float, ...] = (0.25, 0.25, 0.25)   # F = drag * wind velocity (N per m/s), x y z
-    constant_force_ned_n: tuple[float, ...] = (0.0, 0.0, 0.0)
-    sine_force_amplitude_ned_n: tuple[float, ...] = (0.0, 0.0, 0.0)
-    sine_force_frequency_hz: float = 0.0
-    matched_thrust_leak_rad_s: float = 0.5      # matched coupling only: see sitl_plant.plant
+    drag_n_s_m: NonNegativeVec3 = (0.25, 0.25, 0.25)   # F = drag * wind velocity (N per m/s), x y z
+    constant_force_ned_n: Vec3 = (0.0, 0.0, 0.0)
+    sine_force_amplitude_ned_n: Vec3 = (0.0, 0.0, 0.0)
+    sine_force_frequency_hz: NonNegative = 0.0
+    matched_thrust_leak_rad_s: NonNegative = 0.5     # matched coupling only: see sitl_plant.plant
 
     def validate(self):
         for name in ("drag_n_s_m", "constant_force_ned_n", "sine_force_amplitude_ned_n"):
@@ -51,27 +53,27 @@ class WindConfig:
 
 @dataclass(frozen=True)
 class ImuConfig:
-    accel_noise_std_m_s2: float = 0.0
-    gyro_noise_std_rad_s: float = 0.0
-    accel_bias_frd_m_s2: tuple[float, ...] = (0.0, 0.0, 0.0)
-    gyro_bias_frd_rad_s: tuple[float, ...] = (0.0, 0.0, 0.0)
+    accel_noise_std_m_s2: NonNegative = 0.0
+    gyro_noise_std_rad_s: NonNegative = 0.0
+    accel_bias_frd_m_s2: Vec3 = (0.0, 0.0, 0.0)
+    gyro_bias_frd_rad_s: Vec3 = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
 class MavlinkConfig:
-    system_id: int = 1
-    component_id: int = 1
-    controller_system_id: int = 2     # setpoints are accepted from this system id only
-    listen_port: int = 14560            # the plant's own UDP port (setpoints and commands arrive here)
+    system_id: MavId = 1
+    component_id: MavId = 1
+    controller_system_id: MavId = 2   # setpoints are accepted from this system id only
+    listen_port: ListenPort = 14560     # the plant's own UDP port (setpoints and commands arrive here)
     controller_address: str = "127.0.0.1:14540"
     gcs_address: str = "127.0.0.1:14550"
-    home_lat_deg: float = DEFAULT_HOME[0]     # PX4 SITL's default home (vehicle_interface.geo)
-    home_lon_deg: float = DEFAULT_HOME[1]
+    home_lat_deg: LatitudeDeg = DEFAULT_HOME[0]     # PX4 SITL's default home (vehicle_interface.geo)
+    home_lon_deg: LongitudeDeg = DEFAULT_HOME[1]
     home_alt_m: float = DEFAULT_HOME[2]
-    heartbeat_rate_hz: float = 1.0
-    attitude_rate_hz: float = 50.0
-    position_rate_hz: float = 50.0
-    sys_status_rate_hz: float = 1.0
+    heartbeat_rate_hz: RateOrOffHz = 1.0     # GCS streams: 0 disables one
+    attitude_rate_hz: RateOrOffHz = 50.0
+    position_rate_hz: RateOrOffHz = 50.0
+    sys_status_rate_hz: RateOrOffHz = 1.0
 
 
 MAX_SPIN_WAIT_S = 0.05      # longest lockstep poll before sleeping: it also bounds how late a signal is seen
@@ -97,10 +99,10 @@ class ClockConfig:
 class PlantConfig:
     vehicle: str                        # "default" (the packaged file) or a vehicle YAML, relative to this file
     fidelity: Literal["paper", "rigid_body"]   # paper: Eqs. (1)-(7); rigid_body: sitl_plant.rigid_body
-    physics_rate_hz: float
-    frame_rate_hz: float                # telemetry frames (ODOMETRY + HIGHRES_IMU) = control rate
+    physics_rate_hz: RateHz
+    frame_rate_hz: RateHz               # telemetry frames (ODOMETRY + HIGHRES_IMU) = control rate
     coupling: Literal["force", "matched"]
-    seed: int
+    seed: Seed
     wind: WindConfig
     imu: ImuConfig
     mavlink: MavlinkConfig = MavlinkConfig()

@@ -4,12 +4,19 @@ Every parser is built with `formatter_class=HelpFormatter, epilog=RELATIVE_PATHS
 option's default after its help, unless the help already says it (an option whose default is None must say in
 its help what None means: the formatter does not print "default: None"); required options say "required"; flags
 say "default: off". Descriptions are wrapped per paragraph, keeping paragraphs that have their own line breaks.
+Parsers are `Parser`s: a bad flag is ONE line on stderr ('<prog>: error: argument --x: ...; see --help') and exit
+2. A flag's value is checked by `flag_type(T)` with the same field types (and so the same rules) as the config
+files (vehicle_interface.yamlconfig: Port, MavId, Seed, Positive, ...).
 """
 from __future__ import annotations
 
 import argparse
 import copy
+import sys
 import textwrap
+import typing
+
+from .yamlconfig import ConfigError, check_value
 
 RELATIVE_PATHS = "Relative paths (mission and config files, --out, --log-dir and other outputs) are taken from the " \
                  "current folder."
@@ -57,4 +64,42 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         return "\n\n".join(paragraphs)
 
 
-__all__ = ["HelpFormatter", "RELATIVE_PATHS", "help_with_default"]
+class Parser(argparse.ArgumentParser):
+    """argparse.ArgumentParser whose usage errors are one line (no usage block) and exit 2; its subparsers too."""
+
+    def error(self, message):
+        text = " ".join(str(message).split())
+        sys.stderr.write(f"{self.prog}: error: {text}; see {self.prog} --help\n")
+        sys.exit(2)
+
+
+def flag_type(tp, name: str | None = None):
+    """An argparse `type=` for field type `tp` (yamlconfig: Port, Seed, Positive, RateOrOffHz, Vec3, ...): the text
+    parsed as the type's number (Vec3: 'a,b,c'), then checked by yamlconfig.check_value, the rule the files use."""
+    base = tp
+    while typing.get_origin(base) is typing.Annotated:
+        base = typing.get_args(base)[0]
+    is_tuple = typing.get_origin(base) is tuple
+    scalar = typing.get_args(base)[0] if is_tuple else base
+    while typing.get_origin(scalar) is typing.Annotated:
+        scalar = typing.get_args(scalar)[0]
+
+    def number(text):
+        try:
+            return int(text) if scalar is int else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {'an integer' if scalar is int else 'a number'}, "
+                                             f"got {text!r}") from None
+
+    def parse(text: str):
+        value = [number(t) for t in text.split(",")] if is_tuple else number(text)
+        try:
+            return check_value(tp, value, "value")
+        except ConfigError as exc:
+            raise argparse.ArgumentTypeError(str(exc).removeprefix("value: ")) from None
+
+    parse.__name__ = name or getattr(tp, "__name__", "value")      # argparse names it in "invalid <name> value"
+    return parse
+
+
+__all__ = ["HelpFormatter", "Parser", "RELATIVE_PATHS", "flag_type", "help_with_default"]

@@ -11,28 +11,25 @@ from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 
-from .yamlconfig import build, load_yaml
+from .yamlconfig import NonNegativeVec3, Positive, build, load_yaml
+
+# Thrust-to-weight bound: the most agile racing quadrotors reach about 10-15; 100 leaves room for any real vehicle
+# and still catches a unit slip (grams as kg, mN as N) or a number like 1e300 that would overflow the dynamics.
+MAX_THRUST_TO_WEIGHT = 100.0
+
 
 @dataclass(frozen=True)
 class InertiaKgM2:
-    x: float
-    y: float
-    z: float
-
-    def validate(self):
-        if min(self.x, self.y, self.z) <= 0:
-            raise ValueError("inertia must be positive")
+    x: Positive
+    y: Positive
+    z: Positive
 
 
 @dataclass(frozen=True)
 class TorqueLimitsNm:
-    roll: float
-    pitch: float
-    yaw: float
-
-    def validate(self):
-        if min(self.roll, self.pitch, self.yaw) <= 0:
-            raise ValueError("torque limits must be positive")
+    roll: Positive
+    pitch: Positive
+    yaw: Positive
 
 
 @dataclass(frozen=True)
@@ -42,39 +39,38 @@ class RotorParams:
     thrust T_i in [0, max_rotor_thrust_n] along body up and a drag torque c_q T_i about it (c_q =
     torque_to_thrust_m = k_m / k_f); the rotor thrust follows its command with a first-order lag
     (motor_time_constant_s); linear drag F = -D (v - v_wind) with D diagonal in the body frame."""
-    arm_length_m: float                       # centre to rotor axis
-    max_rotor_thrust_n: float
-    torque_to_thrust_m: float                 # c_q = k_m / k_f: yaw drag torque per newton of rotor thrust
-    motor_time_constant_s: float              # first-order lag on each rotor's thrust
-    body_drag_n_s_m: tuple[float, ...]        # diagonal of D, body forward, left, up (N per m/s)
-
-    def validate(self):
-        if min(self.arm_length_m, self.max_rotor_thrust_n, self.torque_to_thrust_m,
-               self.motor_time_constant_s) <= 0:
-            raise ValueError("rotors: arm_length_m, max_rotor_thrust_n, torque_to_thrust_m and "
-                             "motor_time_constant_s must be positive")
-        if len(self.body_drag_n_s_m) != 3 or min(self.body_drag_n_s_m) < 0:
-            raise ValueError("rotors: body_drag_n_s_m needs 3 numbers >= 0")
+    arm_length_m: Positive                    # centre to rotor axis
+    max_rotor_thrust_n: Positive
+    torque_to_thrust_m: Positive              # c_q = k_m / k_f: yaw drag torque per newton of rotor thrust
+    motor_time_constant_s: Positive           # first-order lag on each rotor's thrust
+    body_drag_n_s_m: NonNegativeVec3          # diagonal of D, body forward, left, up (N per m/s)
 
 
 @dataclass(frozen=True)
 class VehicleParams:
     """The vehicle description file shared by plant and controller (mass, inertia, actuator limits)."""
     name: str
-    mass_kg: float
+    mass_kg: Positive
     inertia_kg_m2: InertiaKgM2
-    gravity_m_s2: float
-    max_thrust_n: float
+    gravity_m_s2: Positive
+    max_thrust_n: Positive
     max_torque_nm: TorqueLimitsNm
     rotors: RotorParams | None = None         # only the rigid_body fidelity reads it
 
     def validate(self):
-        if self.mass_kg <= 0 or self.gravity_m_s2 <= 0:
-            raise ValueError("mass_kg and gravity_m_s2 must be positive")
-        if self.max_thrust_n <= self.mass_kg * self.gravity_m_s2:
-            raise ValueError("max_thrust_n must exceed the weight m g, or the vehicle cannot hover")
-        if self.rotors is not None and 4.0 * self.rotors.max_rotor_thrust_n <= self.mass_kg * self.gravity_m_s2:
-            raise ValueError("rotors: 4 max_rotor_thrust_n must exceed the weight m g, or the vehicle cannot hover")
+        weight = self.mass_kg * self.gravity_m_s2
+        checks = [("max_thrust_n", self.max_thrust_n, f"{self.max_thrust_n:g} N")]
+        if self.rotors is not None:
+            rotor = self.rotors.max_rotor_thrust_n
+            checks.append(("rotors.max_rotor_thrust_n", 4.0 * rotor, f"4 x {rotor:g} N = {4.0 * rotor:g} N"))
+        for key, thrust, shown in checks:
+            if thrust <= weight:
+                raise ValueError(f"{key}: {shown} must exceed the weight m g = {weight:g} N, or the vehicle cannot "
+                                 "hover")
+            if thrust >= MAX_THRUST_TO_WEIGHT * weight:
+                raise ValueError(f"{key}: {shown} must be < {MAX_THRUST_TO_WEIGHT:g} x the weight m g "
+                                 f"({MAX_THRUST_TO_WEIGHT * weight:g} N): no real vehicle has that thrust-to-weight "
+                                 "ratio (a unit slip?)")
 
 
 def packaged_vehicle_path() -> Path:

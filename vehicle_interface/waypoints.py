@@ -5,7 +5,10 @@ reference for t in [t_i, t_i + hold_i) is waypoint i (the paper's "for t_i < t <
 of each control step). Positions are stored in the paper's z-up frame; files state their frame explicitly.
 
 YAML: name, frame (ned | zup), start {position_m, yaw_deg}, waypoints [{position_m, hold_s, yaw_deg}],
-acceptance_radius_m (for "waypoint reached" reports). QGC WPL 110 (read by pymavlink.mavwp; `parse_qgc_wpl`
+acceptance_radius_m (for "waypoint reached" reports), flight_box {horizontal_m, up_m} (optional). Every number is
+finite (yaw_deg, position_m), hold_s and acceptance_radius_m > 0; every position (start and waypoints, of both
+formats) is on or above the ground (home altitude: z-up z >= 0, NED down <= 0) and inside the flight box around
+home (default 10 km horizontally from home, 1 km above it: `FlightBox`). QGC WPL 110 (read by pymavlink.mavwp; `parse_qgc_wpl`
 states the rows), written back by `format_qgc_wpl`.
 """
 from __future__ import annotations
@@ -17,11 +20,32 @@ from functools import cached_property
 
 from vehicle_interface.frames import ned_from_zup, zup_from_ned
 from vehicle_interface.geo import DEFAULT_HOME, FlatEarth
-from vehicle_interface.yamlconfig import parse_mapping
+from vehicle_interface.yamlconfig import ConfigError, Positive, Vec3, build, check_value, parse_mapping, read_text
 
 
 class MissionError(ValueError):
     """A mission file is malformed; the message names the file and the problem."""
+
+
+@dataclass(frozen=True)
+class FlightBox:
+    """Where a mission may go, around home (the local origin): within `horizontal_m` of it horizontally and at
+    most `up_m` above it. The default is generous (10 km, 1 km): it catches a unit slip or a typo (1e9 m), not a
+    real mission."""
+    horizontal_m: Positive = 10_000.0
+    up_m: Positive = 1_000.0
+
+    def problem(self, pos_zup_m) -> str | None:
+        """None if `pos_zup_m` (x, y, z up, m) is above ground and inside the box, else what is wrong."""
+        x, y, z = pos_zup_m
+        if z < 0:
+            return f"is {-z:g} m below the ground (home altitude; z-up z and NED down must put it at or above 0)"
+        if z > self.up_m:
+            return f"is {z:g} m above home, outside the flight box (flight_box.up_m = {self.up_m:g})"
+        if math.hypot(x, y) > self.horizontal_m:
+            return (f"is {math.hypot(x, y):g} m from home horizontally, outside the flight box "
+                    f"(flight_box.horizontal_m = {self.horizontal_m:g})")
+        return None
 
 
 @dataclass(frozen=True)
@@ -87,7 +111,7 @@ def _check_keys(item, allowed, required, where: str, source: str) -> None:
 
 def parse_yaml_mission(text: str, source: str) -> MissionPlan:
     data = parse_mapping(text, source, MissionError)
-    _check_keys(data, ("name", "frame", "start", "waypoints", "acceptance_radius_m", "description"),
+    _check_keys(data, ("name", "frame", "start", "waypoints", "acceptance_radius_m", "description", "flight_box"),
                 ("frame", "start", "waypoints"), "", source)
     frame = data["frame"]
     if frame not in ("ned", "zup"):
@@ -95,28 +119,46 @@ def parse_yaml_mission(text: str, source: str) -> MissionPlan:
     conv = _ned_to_zup if frame == "ned" else (lambda p: tuple(float(x) for x in p))
     ysign = -1.0 if frame == "ned" else 1.0      # NED yaw is clockwise, z-up yaw counter-clockwise
 
+    box = FlightBox()
+    if "flight_box" in data:
+        try:
+            box = build(FlightBox, data["flight_box"], source, "flight_box")
+        except ConfigError as exc:
+            raise MissionError(str(exc)) from None
+
+    def value(tp, item, key, where, default=None):
+        if key not in item:
+            return default
+        return check_value(tp, item[key], f"{source}: {where}{key}", MissionError)
+
     def pos(item, where):
         p = item.get("position_m")
-        if not isinstance(p, (list, tuple)) or len(p) != 3 or not all(isinstance(x, (int, float)) for x in p):
-            raise MissionError(f"{source}: {where}.position_m needs 3 numbers")
-        return conv(p)
+        if not isinstance(p, (list, tuple)) or len(p) != 3:
+            raise MissionError(f"{source}: {where}.position_m needs 3 numbers, got {p!r}")
+        zup = conv(value(Vec3, item, "position_m", f"{where}."))
+        problem = box.problem(zup)
+        if problem is not None:
+            raise MissionError(f"{source}: {where}.position_m {list(p)} {problem}")
+        return zup
 
     start = data["start"]
     if not isinstance(start, dict):
         raise MissionError(f"{source}: start must be a mapping")
+    _check_keys(start, ("position_m", "yaw_deg"), ("position_m",), "start", source)
     if not isinstance(data["waypoints"], list) or not data["waypoints"]:
         raise MissionError(f"{source}: waypoints must be a non-empty list")
     wps = []
     for i, item in enumerate(data["waypoints"]):
         where = f"waypoints[{i}]"
         _check_keys(item, ("position_m", "hold_s", "yaw_deg"), ("hold_s",), where, source)
-        hold = item["hold_s"]
-        if not isinstance(hold, (int, float)) or hold <= 0:
-            raise MissionError(f"{source}: {where}.hold_s must be a positive number")
-        wps.append(Waypoint(pos(item, where), ysign * math.radians(float(item.get("yaw_deg", 0.0))), float(hold)))
-    return MissionPlan(str(data.get("name", source)), pos(start, "start"),
-                       ysign * math.radians(float(start.get("yaw_deg", 0.0))), tuple(wps),
-                       float(data.get("acceptance_radius_m", 0.1)))
+        hold = value(Positive, item, "hold_s", f"{where}.")
+        yaw = value(float, item, "yaw_deg", f"{where}.", 0.0)
+        wps.append(Waypoint(pos(item, where), ysign * math.radians(yaw), hold))
+    name = data.get("name", source)
+    if not isinstance(name, str):
+        raise MissionError(f"{source}: name: expected a string, got {name!r}")
+    return MissionPlan(name, pos(start, "start"), ysign * math.radians(value(float, start, "yaw_deg", "start.", 0.0)),
+                       tuple(wps), value(Positive, data, "acceptance_radius_m", "", 0.1))
 
 
 _LOCAL_NED = 1
@@ -156,6 +198,17 @@ def _local_ned(item, geo, source: str, n: int) -> tuple:
                        "0/5 GLOBAL, 3/6 GLOBAL_RELATIVE_ALT)")
 
 
+def _qgc_position(ned, source: str, n: int) -> tuple:
+    """A QGC row's local NED position as z-up, checked like a YAML mission's (finite, above ground, default box)."""
+    zup = _ned_to_zup(ned)
+    if not all(math.isfinite(v) for v in zup):
+        raise MissionError(f"{source}: line {n}: the position must be finite numbers, got {tuple(ned)}")
+    problem = FlightBox().problem(zup)
+    if problem is not None:
+        raise MissionError(f"{source}: line {n}: the position (NED {tuple(round(v, 3) for v in ned)} m) {problem}")
+    return zup
+
+
 def parse_qgc_wpl(text: str, source: str) -> MissionPlan:
     """QGC WPL 110 through pymavlink.mavwp. Row 0: home (frame 0 or 5, as Mission Planner and QGC write it:
     the origin of local NED and the start, yaw param4) or the start pose in local NED (frame 1). Other rows:
@@ -176,11 +229,14 @@ def parse_qgc_wpl(text: str, source: str) -> MissionPlan:
         if item.command != _NAV_WAYPOINT:
             raise MissionError(f"{source}: line {n}: only command 16 (MAV_CMD_NAV_WAYPOINT) is supported, "
                                f"got {item.command}")
-        if item.param1 <= 0:
+        if not math.isfinite(item.param4):
+            raise MissionError(f"{source}: line {n}: param4 (yaw, deg) must be a finite number, got {item.param4}")
+        if not (item.param1 > 0 and math.isfinite(item.param1)):
             raise MissionError(f"{source}: line {n}: param1 (hold time, s) must be positive: the missions here "
                                "are time-based, each waypoint the reference for its hold time")
-        wps.append(Waypoint(_ned_to_zup(_local_ned(item, geo, source, n)), -math.radians(item.param4), item.param1))
-    start = _ned_to_zup(_local_ned(home, None, source, 2)) if geo is None else (0.0, 0.0, 0.0)
+        wps.append(Waypoint(_qgc_position(_local_ned(item, geo, source, n), source, n), -math.radians(item.param4),
+                            item.param1))
+    start = _qgc_position(_local_ned(home, None, source, 2), source, 2) if geo is None else (0.0, 0.0, 0.0)
     home_global = None if geo is None else (home.x, home.y, home.z)
     return MissionPlan(source, start, -math.radians(home.param4), tuple(wps), home_global=home_global)
 
@@ -219,9 +275,5 @@ def parse_mission(text: str, source: str) -> MissionPlan:
 
 
 def load_mission(path) -> MissionPlan:
-    try:
-        with open(path) as fh:
-            text = fh.read()
-    except OSError as exc:
-        raise MissionError(f"{path}: cannot read: {exc.strerror}") from None
-    return parse_mission(text, str(path))
+    """The mission in the file at `path` (YAML or QGC WPL 110); MissionError naming the file on any problem."""
+    return parse_mission(read_text(path, MissionError), str(path))

@@ -323,7 +323,7 @@ def test_missing_parameter_of_the_chosen_law_is_a_clear_error(tmp_path, law, key
     def mutate(r):
         r["adaptation"] = law
         del r[key]
-    with pytest.raises(ConfigError, match=rf"ctrl\.yaml: rbf: adaptation '{law}' needs the parameter 'rbf\.{key}'"):
+    with pytest.raises(ConfigError, match=rf"ctrl\.yaml: rbf\.adaptation '{law}' needs the parameter 'rbf\.{key}'"):
         load_controller_config(_ctrl_yaml(tmp_path, mutate))
 
 
@@ -333,7 +333,7 @@ def test_parameters_of_other_laws_may_be_absent_and_bad_values_are_errors(tmp_pa
         for key in ("emod_gain", "theta_max", "deadzone_e"):
             del r[key]
     assert load_controller_config(_ctrl_yaml(tmp_path, only_sigma)).rbf.law_parameter() == 0.01
-    with pytest.raises(ConfigError, match=r"ctrl\.yaml: rbf: sigma must be >= 0"):
+    with pytest.raises(ConfigError, match=r"ctrl\.yaml: rbf\.sigma: must be >= 0"):
         load_controller_config(_ctrl_yaml(tmp_path, lambda r: r.update(sigma=-0.1)))
-    with pytest.raises(ConfigError, match=r"ctrl\.yaml: rbf: theta_max must be > 0"):
+    with pytest.raises(ConfigError, match=r"ctrl\.yaml: rbf\.theta_max: must be > 0"):
         load_controller_config(_ctrl_yaml(tmp_path, lambda r: r.update(theta_max=0.0)))

@@ -103,7 +103,7 @@ def test_growth_warning_names_the_flag_and_the_baseline():
 
 @pytest.mark.parametrize("argv, message", [
     (["--controller", "no_such_pkg.mod:C"], "cannot import 'no_such_pkg'"),
-    (["--centres", "/nonexistent/c.yaml"], "cannot read centres"),
+    (["--centres", "/nonexistent/c.yaml"], "/nonexistent/c.yaml: cannot read: No such file"),
 ])
 def test_offboard_ctrl_bad_controller_choice_is_one_line(argv, message, capsys, tmp_path):
     assert cli.main(["--mission", "hover", "--log-dir", str(tmp_path / "log"), "--listen-port", "0", *argv]) == 2
