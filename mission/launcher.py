@@ -32,6 +32,7 @@ from vehicle_interface.waypoints import load_mission
 from sitl_plant.config import load_plant_config
 from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
 from vehicle_interface.vehicle import load_vehicle
+from vehicle_interface.signing import KEY_ENV, new_key
 
 from .experiments import growth_warnings, same_seed_baseline, weight_growth
 from .inprocess import train_centres, with_turbulence
@@ -122,8 +123,9 @@ def _die_with_parent():
         pass
 
 
-def _start(name: str, args: list[str], run_dir: Path, cpu: int | None = None) -> Child:
-    """Start `python -m args...`; `cpu`: pin it to that CPU (Linux), see fly_two_process."""
+def _start(name: str, args: list[str], run_dir: Path, cpu: int | None = None, env: dict | None = None) -> Child:
+    """Start `python -m args...`; `cpu`: pin it to that CPU (Linux), see fly_two_process; `env`: its environment
+    (None: ours)."""
     out_path = run_dir / f"{name}.out"
     out = open(out_path, "wb")
 
@@ -134,9 +136,18 @@ def _start(name: str, args: list[str], run_dir: Path, cpu: int | None = None) ->
 
     linux = sys.platform.startswith("linux")
     proc = subprocess.Popen([sys.executable, "-m", *args], stdout=out, stderr=subprocess.STDOUT,
-                            stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=setup if linux else None)
+                            stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=setup if linux else None,
+                            env=env)
     out.close()
     return Child(name, proc, out_path)
+
+
+def child_env(signing: bool) -> dict:
+    """Our environment for a child, with a fresh signing key in $SITL_SIGNING_KEY (signing) or none at all."""
+    env = {k: v for k, v in os.environ.items() if k != KEY_ENV}
+    if signing:
+        env[KEY_ENV] = new_key().hex()
+    return env
 
 
 SPIN_WAIT_S = 0.002      # a lockstep hand-over takes ~0.05-0.1 ms; past 2 ms of polling, sleep instead
@@ -281,11 +292,13 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
                     plant_config: str | None = None, controller_config: str | None = None,
                     timeout_s: float | None = None, progress=None, lockstep_wait: str = "auto",
                     adaptation: str | None = None, activation: str | None = None,
-                    tlog_frames: bool = False, flight_progress=None) -> dict:
+                    tlog_frames: bool = False, flight_progress=None, signing: bool = True) -> dict:
     """Fly `mission` with the two processes; returns {'experiment', 'controller', 'iae', 'logs', 'wall_time_s',
     'placement'} and, when SF-iDOBC's weights keep growing, 'baseline_iae' (SF-DOBC, same seed, in-process).
     `lockstep_wait`: see placement(); `adaptation`, `activation`: replace the controller config's (None: kept);
-    `tlog_frames`: sitl-plant --tlog-frames; `flight_progress`: a stream for the progress line (None: none)."""
+    `tlog_frames`: sitl-plant --tlog-frames; `flight_progress`: a stream for the progress line (None: none);
+    `signing`: a fresh random MAVLink 2 signing key for this flight, given to both children in their environment
+    ($SITL_SIGNING_KEY, never on a command line); False: unsigned (an inherited $SITL_SIGNING_KEY is removed)."""
     where = placement(clock, lockstep_wait)
     t0 = time.monotonic() - process_age_s()            # the command's wall time includes its own start-up
     mission_path = resolve_mission_path(mission)
@@ -339,11 +352,12 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
     if timeout_s is None:
         timeout_s = 120.0 + (3.0 if clock == "realtime" else 1.0) * plan.duration_s
     (run / "plant" / STATUS_FILE).unlink(missing_ok=True)        # a reused run folder: no stale progress
+    env = child_env(signing)
     children = []
     try:
-        children.append(_start("controller", ctrl_cli, run, where.controller_cpu))
+        children.append(_start("controller", ctrl_cli, run, where.controller_cpu, env))
         _wait_until_listening(children[0], ctrl_port)
-        children.append(_start("plant", plant_args, run, where.plant_cpu))
+        children.append(_start("plant", plant_args, run, where.plant_cpu, env))
         if progress:
             progress(f"plant pid {children[1].proc.pid} (udp {plant_port}), controller pid "
                      f"{children[0].proc.pid} (udp {ctrl_port}); logs in {run}")
@@ -391,7 +405,7 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
             "placement": {"wait": where.wait, "controller_cpu": where.controller_cpu, "plant_cpu": where.plant_cpu,
                           "spin_wait_s": where.spin_wait_s},
             "wall_time_s": wall_s, "startup_s": startup_s, "flight_wall_s": flight_s,
-            "plant_summary": plant_summary}
+            "plant_summary": plant_summary, "controller_summary": ctrl_summary, "signing": signing}
 
 
 RESULTS = "results.json"
@@ -504,7 +518,7 @@ def cmd_fly(args) -> int:
         res = fly_two_process(args.mission, args.controller, args.clock, wind, args.coupling, args.seed,
                               args.log_dir, args.plant_config, args.controller_config, args.timeout_s, progress,
                               args.lockstep_wait, adaptation, args.activation, args.tlog_frames,
-                              None if args.json else sys.stderr)
+                              None if args.json else sys.stderr, not args.no_signing)
     except LaunchError as exc:
         print(f"sitl-mission fly: {exc}", file=sys.stderr)
         return 1
@@ -562,4 +576,7 @@ def register(sub):
                          f"file's")
     f.add_argument("--tlog-frames", action="store_true",
                    help="record the 500 Hz control traffic in telemetry.tlog too (sitl-plant --tlog-frames)")
+    f.add_argument("--no-signing", action="store_true",
+                   help="fly unsigned (default: MAVLink 2 signing with a fresh random key per flight, given to both "
+                        "processes in their environment)")
     f.set_defaults(func=cmd_fly)

@@ -6,7 +6,9 @@
                   [--log-dir DIR] [--peer-timeout-s 10] [--nominal-rate-hz 500] [--host 127.0.0.1]
 
 Exit status: 0 mission complete or stopped by SIGINT/SIGTERM; 2 bad arguments, configuration, mission,
-centres or a port in use (one line on stderr); 3 no telemetry for --peer-timeout-s; 1 an internal error.
+centres, signing key or a port in use (one line on stderr); 3 no telemetry for --peer-timeout-s; 4 the vehicle
+reports disarmed (never flown); 1 an internal error. With a signing key (--signing-key-file or $SITL_SIGNING_KEY)
+only telemetry signed with it is accepted, and everything sent is signed.
 """
 from __future__ import annotations
 
@@ -22,6 +24,8 @@ from pathlib import Path
 import yaml
 
 from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
+from vehicle_interface.mavlink2 import MAX_DATAGRAM_BYTES
+from vehicle_interface.signing import SigningError, add_signing_argument, signed, signing_key
 from vehicle_interface.transport import TransportError, UdpTransport, parse_address
 from vehicle_interface.vehicle import load_vehicle
 
@@ -30,7 +34,7 @@ from .controllers import RbfCentres
 from .kinds import ControllerKind
 from .selection import add_rbf_arguments, controller_arg, is_builtin, make_controller
 from .links import SitlActuatorLink
-from .process import EXIT_USAGE, ControllerProcess, LoopOptions, RunLog
+from .process import EXIT_USAGE, TIME_JUMP_FRAMES, ControllerProcess, LoopOptions, RunLog
 from vehicle_interface.mission_files import resolve_mission
 from vehicle_interface.waypoints import MissionError
 
@@ -60,7 +64,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="without --centres: the training flight's turbulence ")
     p.add_argument("--listen-port", type=int, default=14540, help="UDP port to receive telemetry on")
     p.add_argument("--host", default="127.0.0.1", help="address to bind")
-    p.add_argument("--vehicle-address", help="HOST:PORT of the vehicle (default: learnt from its datagrams)")
+    p.add_argument("--vehicle-address", help="HOST:PORT of the vehicle (default: learnt from its first datagram, "
+                                             "then pinned)")
     p.add_argument("--system-id", type=int, default=2, help="our MAVLink system id")
     p.add_argument("--target-system", type=int, default=1, help="the vehicle's MAVLink system id")
     p.add_argument("--log-dir", help="log directory (default ./runs/ctrl-<UTC timestamp>)")
@@ -71,6 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--spin-wait-wall-s", type=float, default=0.0, metavar="S",
                    help="poll for the next frame S wall seconds before sleeping (0: sleep at once; for a lockstep "
                         "vehicle on another CPU only)")
+    add_signing_argument(p)
     return p
 
 
@@ -150,6 +156,10 @@ def setup(args):
     if not 0.0 <= args.spin_wait_wall_s <= 0.05:        # also false for NaN
         raise UsageError("--spin-wait-wall-s must be between 0 and 0.05 s")
     address = vehicle_address(args.vehicle_address)
+    try:
+        key = signing_key(args.signing_key_file)
+    except SigningError as exc:
+        raise UsageError(str(exc)) from None
     log_dir = Path(args.log_dir) if args.log_dir else default_log_dir()
     if is_builtin(name) and ControllerKind.parse(name).has_rbf and centres is None:
         try:
@@ -165,15 +175,20 @@ def setup(args):
         transport = UdpTransport(args.listen_port, args.host, spin_wait_s=args.spin_wait_wall_s)
     except TransportError as exc:
         raise UsageError(str(exc)) from None
-    link = SitlActuatorLink(transport, vehicle, system_id=args.system_id, target_system=args.target_system,
-                            vehicle_address=address)
+    try:
+        link = SitlActuatorLink(signed(transport, key, max_datagram_bytes=MAX_DATAGRAM_BYTES), vehicle,
+                                system_id=args.system_id, target_system=args.target_system, vehicle_address=address)
+    except TransportError as exc:
+        transport.close()
+        raise UsageError(str(exc)) from None
     try:
         log = RunLog(log_dir)
     except OSError as exc:
         transport.close()
         raise UsageError(f"cannot create log directory: {exc}") from None
     options = LoopOptions(listen_port=transport.address[1], stale_after_s=cfg.guard.stale_after_s,
-                          peer_timeout_s=args.peer_timeout_s, spin_wait_s=args.spin_wait_wall_s)
+                          peer_timeout_s=args.peer_timeout_s, spin_wait_s=args.spin_wait_wall_s,
+                          max_time_jump_s=TIME_JUMP_FRAMES / args.nominal_rate_hz)
     return ControllerProcess(link, controller, plan, log, options)
 
 

@@ -2,15 +2,16 @@
 
 `MavlinkCodec(system_id, component_id, wanted)`: decode(datagram) -> [(msg_id, src_system, src_component,
 message)] (message None for ids outside `wanted`: CRC-checked, not unpacked; HIGHRES_IMU and ODOMETRY as
-fast-path records with pymavlink's field names); a datagram with any part that does not parse counts once in
-`malformed`. Encoders for HEARTBEAT, SET_ACTUATOR_CONTROL_TARGET (fast path), MISSION_CURRENT, STATUSTEXT.
+fast-path records with pymavlink's field names); MAVLink 2 only, strict: a datagram over MAX_DATAGRAM_BYTES or
+starting with the MAVLink 1 marker is rejected by its size or first byte before any parse (counted in
+`rejected`), and a datagram with any part that does not parse counts once in `malformed` (junk costs O(1)). Encoders for HEARTBEAT, SET_ACTUATOR_CONTROL_TARGET (fast path), MISSION_CURRENT, STATUSTEXT.
 The framing is vehicle_interface.mavlink2's; the wire is specified in docs/protocol.md.
 """
 from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as mavlink2
 
-from vehicle_interface.mavlink2 import FastMessage, Mavlink2Decoder, fast_packing
+from vehicle_interface.mavlink2 import MAX_DATAGRAM_BYTES, FastMessage, Mavlink2Decoder, fast_packing
 
 # Names the rest of the package uses, so that nothing else needs to import pymavlink's dialect.
 MSG_ID_HEARTBEAT = mavlink2.MAVLINK_MSG_ID_HEARTBEAT
@@ -25,6 +26,8 @@ MISSION_STATE_ACTIVE = mavlink2.MISSION_STATE_ACTIVE
 MISSION_STATE_COMPLETE = mavlink2.MISSION_STATE_COMPLETE
 COMP_ID_AUTOPILOT = mavlink2.MAV_COMP_ID_AUTOPILOT1
 COMP_ID_ONBOARD_COMPUTER = mavlink2.MAV_COMP_ID_ONBOARD_COMPUTER
+MODE_FLAG_ARMED = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED       # HEARTBEAT base_mode: the vehicle is armed
+_MV1 = bytes((mavlink2.PROTOCOL_MARKER_V1,))
 STATUSTEXT_MAX_CHARS = 50
 
 FAST_MESSAGES = (mavlink2.MAVLink_highres_imu_message, mavlink2.MAVLink_odometry_message)
@@ -40,8 +43,9 @@ class MavlinkCodec:
         None, which saves pymavlink's 10-20 us on each stream message a link ignores. None: decode all."""
         self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._decoder = Mavlink2Decoder(self.mav, fast=[FastMessage(cls) for cls in FAST_MESSAGES], wanted=wanted,
-                                        raw=False)
+                                        raw=False, strict=True)
         self.malformed = 0                      # datagrams with anything that did not parse
+        self.rejected = {"oversized": 0, "mavlink1": 0}     # datagrams rejected unparsed
         self.decoded = 0                        # messages decoded
         self._heartbeat = mavlink2.MAVLink_heartbeat_message(
             mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0,
@@ -53,6 +57,12 @@ class MavlinkCodec:
     def decode(self, datagram: bytes) -> list:
         """[(msg_id, src_system, src_component, message)] of one datagram. A datagram with any unparseable
         part counts once as malformed; the messages before it are still returned."""
+        if len(datagram) > MAX_DATAGRAM_BYTES:
+            self.rejected["oversized"] += 1
+            return []
+        if datagram[:1] == _MV1:
+            self.rejected["mavlink1"] += 1
+            return []
         msgs, ok = self._decoder.decode(datagram)
         if not ok:
             self.malformed += 1

@@ -2,7 +2,10 @@
 
 `ControllerProcess.run()` answers every telemetry frame the link produces: a new frame steps the controller
 once and sends the setpoint stamped with the frame's time_usec; a re-sent frame gets the remembered answer; an
-older frame is counted and ignored. Non-finite telemetry or control output holds the hover setpoint (warned);
+older frame is counted and ignored, and so is a frame whose time jumps forward implausibly (beyond the newest
+frame's time + the wall time since it arrived + max_time_jump_s): a forged future stamp can neither end the
+mission nor make the genuine frames look old. A vehicle whose HEARTBEAT says disarmed is not flown: exit 4.
+Non-finite telemetry or control output holds the hover setpoint (warned);
 no new frame for guard.stale_after_s warns; no telemetry for peer_timeout_s exits 3; the mission's end, the
 vehicle's end of run (link.vehicle_ended: HEARTBEAT MAV_STATE_POWEROFF) or SIGINT/SIGTERM exit 0 with the logs
 flushed. Wall-clock bookkeeping only, the clock injectable for tests;
@@ -30,6 +33,8 @@ from vehicle_interface.waypoints import MissionPlan
 EXIT_OK = 0
 EXIT_USAGE = 2
 EXIT_DEAD_PEER = 3
+EXIT_DISARMED = 4
+TIME_JUMP_FRAMES = 10                    # frame periods a frame may lead the newest one beyond the wall time
 
 MONITOR_KEYS = ("d_hat", "v_nn", "theta_norm")
 CONTROLLER_FILE = "controller.csv.gz"
@@ -46,6 +51,7 @@ class LoopOptions:
     max_wait_s: float = 0.05             # longest single wait (signal responsiveness)
     answers_kept: int = 64               # re-sendable answers
     spin_wait_s: float = 0.0             # the transport's poll before sleeping: for the summary only
+    max_time_jump_s: float = TIME_JUMP_FRAMES / 500.0   # simulated time a frame may lead beyond the wall time
 
 
 class RunLog:
@@ -118,7 +124,7 @@ class ControllerProcess:
         self.end_usec = plan.duration_s * 1e6
         self.answers: OrderedDict = OrderedDict()      # time_usec -> (thrust_n, torque_flu_nm)
         self.newest_usec = -1
-        self.frames = self.resends = self.stale_frames = self.held = self.guarded = 0
+        self.frames = self.resends = self.stale_frames = self.held = self.guarded = self.time_jumps = 0
         self.stop_reason = None                        # set by request_stop (signal handlers)
         self.exit_code, self.exit_reason = None, ""
         self.step_s = 0.0
@@ -155,7 +161,18 @@ class ControllerProcess:
     def request_stop(self, reason: str) -> None:
         self.stop_reason = reason
 
+    def _refuse_disarmed(self) -> bool:
+        """True (and the exit set) if the vehicle's last HEARTBEAT said disarmed: never fly a disarmed vehicle."""
+        if getattr(self.link, "vehicle_armed", None) is not False:
+            return False
+        self.exit_code = EXIT_DISARMED
+        self.exit_reason = f"the vehicle is disarmed (HEARTBEAT base_mode); mission {self._mission_state()}"
+        self._say(f"{self.exit_reason}: refusing to fly it, exiting")
+        return True
+
     def _on_frame(self, meas: Measurement) -> None:
+        if self._refuse_disarmed():
+            return
         t = meas.time_usec
         answer = self.answers.get(t)
         if answer is not None:                                         # re-sent frame: same answer
@@ -166,8 +183,14 @@ class ControllerProcess:
             self.stale_frames += 1
             self._warn("stale", f"ignored out-of-order frame t={t * 1e-6:.4f}")
             return
+        now = self.clock()
+        if self.newest_usec >= 0 and \
+                t - self.newest_usec > 1e6 * (now - self._last_frame_at + self.opt.max_time_jump_s):
+            self.time_jumps += 1
+            self._warn("jump", f"ignored frame t={t * 1e-6:.4f}: implausible jump")
+            return
         self.newest_usec = t
-        self._last_frame_at = self.clock()
+        self._last_frame_at = now
         if self._stale_warned:
             self._stale_warned = False
             self._say("telemetry resumed")
@@ -222,6 +245,8 @@ class ControllerProcess:
             self._next_heartbeat += period
             if self._next_heartbeat <= now:
                 self._next_heartbeat = now + period
+        if self._refuse_disarmed():
+            return 0.0
         ended = getattr(self.link, "vehicle_ended", None)
         if ended is not None:
             self.exit_code, self.exit_reason = EXIT_OK, f"vehicle ended the run: {ended}"
@@ -280,6 +305,7 @@ class ControllerProcess:
             "frames_answered": self.frames,
             "resends_answered": self.resends,
             "stale_frames_ignored": self.stale_frames,
+            "time_jumps_ignored": self.time_jumps,
             "held_steps": self.held,
             "guarded_steps": self.guarded,
             "last_time_usec": self.newest_usec,

@@ -14,7 +14,9 @@ Realtime waits for the controller's first answer indefinitely (Ctrl-C ends it) u
 lockstep gives up after the config's clock.give_up_after_wall_s ('never' waits). At the end the plant sends a
 STATUSTEXT and a HEARTBEAT with MAV_STATE_POWEROFF (the controller exits on it).
 Exit codes: 0 done (duration reached, or stopped by SIGINT/SIGTERM), 2 bad config / arguments / port in use,
-3 gave up waiting for the controller. The log paths are printed on stdout at exit.
+3 gave up waiting for the controller. The log paths are printed on stdout at exit. With a signing key
+(--signing-key-file or $SITL_SIGNING_KEY) everything sent is signed and only signed setpoints and commands are
+accepted (unsigned: the GCS reads HEARTBEAT, PARAM_REQUEST_*, MISSION_REQUEST_LIST only).
 """
 from __future__ import annotations
 
@@ -29,6 +31,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
+from vehicle_interface.signing import GCS_READ_ONLY_MSG_IDS, SigningError, add_signing_argument, signed, signing_key
 from vehicle_interface.vehicle import load_vehicle
 
 from .config import ConfigError, WindConfig, load_plant_config
@@ -126,6 +129,7 @@ def run_parser() -> argparse.ArgumentParser:
                    help="lockstep: poll for the controller's answer S wall seconds before sleeping (0: sleep at "
                         "once; only worth it when the controller has a CPU of its own; default: the config's "
                         "clock.spin_wait_wall_s)")
+    add_signing_argument(p)
     return p
 
 
@@ -258,13 +262,16 @@ def run_main(argv) -> int:
     args = run_parser().parse_args(_join_negative_values(argv))
     try:
         cfg, vehicle, start = build_config(args)
-    except (ConfigError, UsageError) as exc:
+        key = signing_key(args.signing_key_file)
+    except (ConfigError, UsageError, SigningError) as exc:
         print(f"sitl-plant: {exc}", file=sys.stderr)
         return EXIT_USAGE
     from .process import PlantProcess, RunOptions, lockstep_spin_wait_s
     from vehicle_interface.transport import TransportError, UdpTransport
     try:
         transport = UdpTransport(cfg.mavlink.listen_port, "0.0.0.0", spin_wait_s=lockstep_spin_wait_s(cfg.clock))
+        # with a key: setpoints and commands only signed with it; a GCS without the key may read (docs/protocol.md)
+        transport = signed(transport, key, accept_unsigned=GCS_READ_ONLY_MSG_IDS)
     except TransportError as exc:
         print(f"sitl-plant: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -20,6 +20,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from vehicle_interface.actuators import ActuatorSetpoint
+from vehicle_interface.signing import signing_stats
 from vehicle_interface.transport import Transport
 
 from . import codec as mc
@@ -286,6 +287,7 @@ class PlantProcess:
             "commands": link.commands,
             "tlog_messages": self.tlog.messages,
             "send_errors": self.transport.send_errors,
+            "signing": signing_stats(self.transport),
             "run": {"seed": cfg.seed, "wind": cfg.wind.turbulence, "coupling": cfg.coupling,
                     "frame_rate_hz": cfg.frame_rate_hz, "physics_rate_hz": cfg.physics_rate_hz,
                     "duration_s": self.opts.duration_s, "start_ned_m": list(self.opts.start_ned_m),

@@ -112,9 +112,10 @@ class VehiclePeer:
         for d in self.frame_datagrams(m):
             self.send_raw(d)
 
-    def send_heartbeat(self):
+    def send_heartbeat(self, armed: bool = True):
+        base_mode = mavlink2.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0
         self.send_raw(self.pack(mavlink2.MAVLink_heartbeat_message(
-            mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_GENERIC, 0, 0, mavlink2.MAV_STATE_ACTIVE, 3)))
+            mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_AUTOPILOT_GENERIC, base_mode, 0, mavlink2.MAV_STATE_ACTIVE, 3)))
 
     # -- receiving -----------------------------------------------------------------------------------------
     def recv(self, timeout_s: float) -> list:

@@ -2,10 +2,11 @@
 
 `FastMessage(cls).pack(mav, *values)`: values in cls.ordered_fieldnames order (arrays flattened) -> one unsigned
 MAVLink 2 packet (payload struct, trailing zeros cut to one byte, header, CRC-16/MCRF4XX + CRC_EXTRA, mav.seq
-advanced). `Mavlink2Decoder.decode(datagram)` -> ([(msg_id, src_system, src_component, msg, raw)], ok): unsigned
-MAVLink 2 messages of its fast set come back as records with pymavlink's field names (truncated payloads
-zero-extended); anything else (signed, MAVLink 1, junk, unknown ids) goes through pymavlink's parser, reset per
-datagram. ok is False if any part did not parse. Without pymavlink's C CRC (`crc16` None) pymavlink does it all.
+advanced). `Mavlink2Decoder.decode(datagram)` -> ([(msg_id, src_system, src_component, msg, raw)], ok): MAVLink 2
+messages of its fast set (signed or not: signatures are vehicle_interface.signing's business, before decoding)
+come back as records with pymavlink's field names (truncated payloads zero-extended); anything else (MAVLink 1,
+junk, unknown ids) goes through pymavlink's parser, reset per datagram, unless `strict` (MAVLink 2 only: junk
+rejected at its first byte). ok is False if any part did not parse. Without pymavlink's C CRC (`crc16` None) pymavlink does it all.
 """
 from __future__ import annotations
 
@@ -18,6 +19,9 @@ from pymavlink.dialects.v20 import common as mavlink
 crc16 = getattr(mavlink, "mcrf4xx", None)   # pymavlink's own fastcrc CRC-16/MCRF4XX; None: not installed
 
 HEADER_LEN = 10
+MAX_PACKET_LEN = 280                        # MAVLink 2: 10 header + 255 payload + 2 CRC + 13 signature
+MAX_MESSAGES_PER_DATAGRAM = 10              # a plant frame with all its streams is 8
+MAX_DATAGRAM_BYTES = MAX_PACKET_LEN * MAX_MESSAGES_PER_DATAGRAM
 _CRC = struct.Struct("<H")
 _HEAD = struct.Struct("<BBBBBBBHB")
 _MARKER = mavlink.PROTOCOL_MARKER_V2
@@ -93,10 +97,13 @@ class FastMessage:
 class Mavlink2Decoder:
     """Datagrams -> messages for one pymavlink MAVLink object (its parser is used for the slow path)."""
 
-    def __init__(self, mav, fast=(), wanted=None, raw=True):
+    def __init__(self, mav, fast=(), wanted=None, raw=True, strict=False):
         """`fast`: FastMessage of the per-frame types; `wanted`: None (decode all) or the ids to decode: others
         are CRC-checked and returned with msg None (ids outside the dialect unchecked, also None); `raw` False:
-        4-tuples without the message's bytes."""
+        4-tuples without the message's bytes; `strict`: MAVLink 2 only, no byte-by-byte resynchronisation (a
+        datagram over MAX_DATAGRAM_BYTES, or a part that does not start with the MAVLink 2 marker, is rejected
+        at once: O(1) for junk)."""
+        self.strict = strict
         self.mav = mav
         mav.robust_parsing = True               # bad bytes come back as MAVLink_bad_data, not exceptions
         self.fast = {f.msg_id: (f._extra, f.unpack) for f in fast}
@@ -109,28 +116,30 @@ class Mavlink2Decoder:
         out = []
         append = out.append
         i, n = 0, len(datagram)
+        if self.strict and n > MAX_DATAGRAM_BYTES:
+            return out, False
         crc = crc16
         fast = self.fast if crc is not None and self.mav.signing.secret_key is None else {}
-        wanted, raw = self.wanted, self.raw
+        wanted, raw, strict = self.wanted, self.raw, self.strict
         crc_at = _CRC.unpack_from
         while i < n:
             if datagram[i] != _MARKER or n - i < HEADER_LEN + 2:
-                return self._slow(datagram[i:], out)
+                return (out, False) if strict else self._slow(datagram[i:], out)
             plen, incompat = datagram[i + 1], datagram[i + 2]
             body_end = i + HEADER_LEN + plen
             end = body_end + 2 + (_SIGNATURE_LEN if incompat & _SIGNED else 0)
-            if end > n:
-                return out, False               # truncated
+            if end > n or strict and incompat & ~_SIGNED:
+                return out, False               # truncated; strict: flags this dialect does not know (the spec: drop)
             msg_id = datagram[i + 7] | (datagram[i + 8] << 8) | (datagram[i + 9] << 16)
-            spec = fast.get(msg_id) if not incompat else None
+            spec = fast.get(msg_id) if not incompat & ~_SIGNED else None   # signature checked by the transport
             if spec is not None:
                 if crc(spec[0], crc(datagram[i + 1:body_end], 0xFFFF)) != crc_at(datagram, body_end)[0]:
                     return out, False
                 msg = spec[1](datagram[i + HEADER_LEN:body_end])
-            elif wanted is not None and msg_id not in wanted and not incompat and crc is not None:
+            elif wanted is not None and msg_id not in wanted and not incompat & ~_SIGNED and crc is not None:
                 cls = _MAP.get(msg_id)
-                if cls is not None and not crc_ok(datagram, i, body_end, cls.crc_extra):
-                    return out, False
+                if cls is None and strict or cls is not None and not crc_ok(datagram, i, body_end, cls.crc_extra):
+                    return out, False           # strict: an id outside the dialect cannot be CRC-checked
                 msg = None
             else:
                 try:

@@ -1,7 +1,8 @@
 """Datagram transports: the only code of either process that owns a socket. They know nothing of MAVLink.
 
 `Transport`: send(data, addr=None) (None: the default peer), recv(timeout_s) -> [(data, source)] (waits at most
-timeout_s for the first datagram; UDP returns exactly one, the rest of a burst at the next calls), resolve(addr)
+timeout_s for the first datagram; UDP returns exactly one, the rest of a burst at the next calls),
+recv_pending(limit) -> what is already queued (at most limit, no wait: a receiver drains to the newest), resolve(addr)
 (a configured address -> what send takes), address, close(). Sources are replyable. `UdpTransport` (binding a
 port in use raises TransportError naming host, port and reason; spin_wait_s > 0 polls that long before
 sleeping in select()) and `MemoryTransport.pair()` (in-memory, thread-safe) pass one contract test.
@@ -53,6 +54,9 @@ class Transport(Protocol):
 
     def recv(self, timeout_s: float) -> list[tuple[bytes, object]]:
         """Datagrams received within `timeout_s` (at least one unless the wait timed out), with their sources."""
+
+    def recv_pending(self, limit: int) -> list[tuple[bytes, object]]:
+        """The datagrams already queued, at most `limit`, without waiting."""
 
     def resolve(self, addr):
         """A configured address (UDP: (host, port)) as `send` takes it."""
@@ -148,6 +152,20 @@ class UdpTransport:
                     raise
                 # an ICMP error for something we sent: not a datagram
 
+    def recv_pending(self, limit: int) -> list[tuple[bytes, object]]:
+        """The datagrams already queued (at most `limit`), without waiting: drains the socket."""
+        recvfrom = self._recvfrom
+        out = []
+        while len(out) < limit:
+            try:
+                out.append(recvfrom(65535))
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError as exc:
+                if exc.errno not in _PEER_GONE and not isinstance(exc, ConnectionError):
+                    raise
+        return out
+
     def _spin(self, spin_s: float):
         """The first datagram that arrives within spin_s, polling without sleeping; None if none did."""
         recvfrom = self._recvfrom
@@ -208,6 +226,12 @@ class MemoryTransport:
                 self._cond.wait(timeout_s)
             out = list(self._queue)
             self._queue.clear()
+        return out
+
+    def recv_pending(self, limit: int) -> list[tuple[bytes, object]]:
+        """The datagrams already queued (at most `limit`), without waiting."""
+        with self._cond:
+            out = [self._queue.popleft() for _ in range(min(limit, len(self._queue)))]
         return out
 
     def close(self) -> None:

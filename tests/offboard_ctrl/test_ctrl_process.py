@@ -53,6 +53,32 @@ def in_process_controls(kind, measurements, centres=None):
     return out
 
 
+class Stepwise:
+    """A transport handing the controller one scripted frame per recv, as a lockstep vehicle sends them (then the
+    wrapped transport's own datagrams)."""
+
+    def __init__(self, transport, frames, source="vehicle"):
+        self.inner, self.frames, self.source = transport, list(frames), source
+        self.address = transport.address
+
+    def recv(self, timeout_s):
+        if self.frames:
+            return [(d, self.source) for d in self.frames.pop(0)]
+        return self.inner.recv(timeout_s)
+
+    def recv_pending(self, limit):
+        return []
+
+    def send(self, data, addr=None):
+        self.inner.send(data, addr)
+
+    def resolve(self, addr):
+        return addr
+
+    def close(self):
+        self.inner.close()
+
+
 def read_summary(log_dir: Path) -> dict:
     return json.loads((log_dir / "summary.json").read_text())
 
@@ -87,7 +113,8 @@ def test_sitl_link_pairs_frames_and_encodes_setpoints():
     veh_t.send(odo0)
     veh_t.send(odo1)                                             # ODOMETRY before its HIGHRES_IMU
     veh_t.send(imu1)
-    assert link.poll(0.0) == [m0, m1]                            # exactly the floats that went on the wire
+    assert link.poll(0.0) == [m1]                                # the newest frame, exactly the floats on the wire
+    assert link.superseded_frames == 1                           # m0 came in the same poll: not handed on
     veh_t.send(b"\xfd\x09garbage-not-mavlink")                  # malformed: counted, ignored
     veh_t.send(odo1[:30])                                        # truncated
     other = mavlink2.MAVLink(None, 7, 1)                         # another system: ignored
@@ -95,7 +122,7 @@ def test_sitl_link_pairs_frames_and_encodes_setpoints():
     veh_t.send(odo1)                                             # a re-sent frame is produced again
     assert link.poll(0.0) == [m1]
     assert link.stats()["malformed_datagrams"] == 2
-    assert link.foreign_messages == 1
+    assert link.foreign_messages == 1 and link.ignored["wrong_system"] == 1
 
     rx = mavlink2.MAVLink(None, 255, 0)
     sent = link.send_setpoint(1234, 6.0, (0.01, -0.02, 0.003))
@@ -177,13 +204,11 @@ def test_process_loop_in_memory_replaces_a_nan_setpoint_with_hover(tmp_path):
     plan = load_mission(mission)
     ctrl_t, veh_t = MemoryTransport.pair("ctrl", "vehicle")
     veh_mav = mavlink2.MAVLink(None, 1, 1)
-    for k in (0, 1, 1, 500):                                      # frame 1 twice: a re-send
-        for d in frame_datagrams(veh_mav, hover_measurement(plan, k * DT_US)):
-            veh_t.send(d)
-    link = SitlActuatorLink(ctrl_t, VEHICLE)
+    frames = [frame_datagrams(veh_mav, hover_measurement(plan, k * DT_US)) for k in (0, 1, 1, 500)]  # 1 re-sent
+    link = SitlActuatorLink(Stepwise(ctrl_t, frames), VEHICLE)
     ctrl = NanOnce(load_controller_config(), VEHICLE, "SF", None, 500.0)
-    proc = ControllerProcess(link, ctrl, plan, RunLog(tmp_path / "logs"), LoopOptions(listen_port=0),
-                             stderr=io.StringIO())
+    proc = ControllerProcess(link, ctrl, plan, RunLog(tmp_path / "logs"),
+                             LoopOptions(listen_port=0, max_time_jump_s=1.0), stderr=io.StringIO())
     assert proc.run() == 0 and proc.exit_reason == "mission complete"
     rx = mavlink2.MAVLink(None, 255, 0)
     msgs = [m for data, _ in veh_t.recv(0.0) for m in rx.parse_buffer(data)]
@@ -410,26 +435,33 @@ def test_short_mission_completes_and_exits_0(tmp_path, fmt):
 
 
 @pytest.mark.e2e
-def test_vehicle_address_flag_sends_there(tmp_path):
+def test_vehicle_address_flag_pins_the_vehicle(tmp_path):
+    """--vehicle-address: frames from any other address are ignored (counted), setpoints go to the vehicle only."""
     port = free_udp_port()
-    receiver = VehiclePeer(port)                                  # only receives
-    sender = VehiclePeer(port)                                    # only sends
-    addr = receiver.sock.getsockname()
+    vehicle = VehiclePeer(port)
+    forger = VehiclePeer(port)                                    # same system and component, other address
+    addr = vehicle.sock.getsockname()
     proc = start_controller("--mission", HOVER_MISSION, "--controller", "SF", "--listen-port", port,
-                            "--vehicle-address", f"{addr[0]}:{addr[1]}", log_dir=tmp_path / "logs")
+                            "--vehicle-address", f"{addr[0]}:{addr[1]}", "--peer-timeout-s", "3",
+                            log_dir=tmp_path / "logs")
     try:
-        m = hover_measurement(PLAN, 0)
-        got = None
-        end = time.monotonic() + 15
-        while got is None and time.monotonic() < end:
-            sender.send_frame(m)
-            got = receiver.wait_for(lambda x: x.get_type() == "SET_ACTUATOR_CONTROL_TARGET", 0.2)
-        assert got is not None and got.time_usec == 0
-        assert sender.collect(0.1) == []                          # not to the datagrams' source
+        assert vehicle.exchange(hover_measurement(PLAN, 0)).time_usec == 0     # the controller is up
+        m1 = hover_measurement(PLAN, DT_US)
+        for _ in range(10):
+            forger.send_frame(m1)
+            time.sleep(0.02)
+        vehicle.collect(0.3)
+        assert forger.collect(0.1) == [] and DT_US not in vehicle.answers      # the forger's frames: not answered
+        assert vehicle.exchange(m1).time_usec == DT_US
+        proc.send_signal(signal.SIGINT)                           # exits 0 with its summary written
+        assert proc.wait(15) == 0
     finally:
         stop(proc)
-        receiver.close()
-        sender.close()
+        forger.close()
+        vehicle.close()
+    s = read_summary(tmp_path / "logs")
+    assert s["link"]["ignored_by_reason"]["wrong_address"] >= 20
+    assert s["link"]["vehicle_address"] == f"{addr[0]}:{addr[1]}"
 
 
 @pytest.mark.e2e

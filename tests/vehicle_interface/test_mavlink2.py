@@ -110,8 +110,11 @@ def test_decoder_slow_path_signed_mavlink1_junk_unknown():
     signer = mavlink.MAVLink(None, 1, 1)
     signer.signing.secret_key, signer.signing.sign_outgoing, signer.signing.link_id = bytes(32), True, 0
     odo, _ = _random_message(random.Random(1), mavlink.MAVLink_odometry_message)
-    (got,), ok = dec.decode(odo.pack(signer))
-    assert ok and isinstance(got[3], mavlink.MAVLink_odometry_message)                  # pymavlink's parser
+    signed = bytes(odo.pack(signer))
+    (got,), ok = dec.decode(signed)
+    assert ok and got[0] == mavlink.MAVLINK_MSG_ID_ODOMETRY and got[4] == signed       # signed: fast path too
+    ref = mavlink.MAVLink(None, 255, 0).decode(bytearray(signed))
+    assert got[3].time_usec == ref.time_usec and list(got[3].q) == list(ref.q)
     payload = mavlink.MAVLink_heartbeat_message.unpacker.pack(0, 2, 3, 0, 4, 3)
     body = struct.pack("<BBBBBB", 0xFE, len(payload), 0, 1, 1, 0) + payload
     crc = mavlink.x25crc(body[1:])
