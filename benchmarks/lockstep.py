@@ -10,8 +10,10 @@ Prints, in one run:
      offboard-ctrl (`sitl-mission fly`), from the plant's summary (its loop only, start-up excluded);
   3. their ratio and the real-time factor (targets: >= 8x real time, >= 0.5 of the ceiling);
   4. a real-time run: telemetry-to-setpoint latency median and p99 (target p99 <= 1 ms) and missed frames.
+  With --signing, each lockstep flight is flown unsigned and signed (MAVLink 2 signing, fly's default) and both
+  figures are printed side by side (target: signed also >= 8x real time).
 Run: python benchmarks/lockstep.py [--controller SF-iDOBC] [--realtime-mission square] [--lockstep-wait auto]
-     [--repeat N]
+     [--repeat N] [--signing]
 """
 from __future__ import annotations
 
@@ -28,6 +30,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from mission.launcher import fly_two_process
+from vehicle_interface.signing import cost_per_frame_us
 
 
 def _receiver(sock, poll: bool):
@@ -136,6 +139,8 @@ def main():
     ap.add_argument("--lockstep-wait", choices=("auto", "spin", "block"), default="auto",
                     help="as sitl-mission fly --lockstep-wait (auto: spin with two CPUs)")
     ap.add_argument("--repeat", type=int, default=1, help="ceiling + lockstep flight pairs (default 1)")
+    ap.add_argument("--signing", action="store_true",
+                    help="also fly each lockstep square signed and print both figures (default: unsigned only)")
     args = ap.parse_args()
     if args.repeat < 1:
         ap.error("--repeat must be >= 1")
@@ -147,6 +152,10 @@ def main():
         bare["two CPUs polling"] = bare_round_trip_us(cpu=cpus[1], peer_cpu=cpus[0], poll=True)
     print("bare UDP round trip, no MAVLink (the hand-over alone): "
           + ", ".join(f"{k} {v:.1f} us" for k, v in bare.items()))
+    if args.signing:
+        cost = min((cost_per_frame_us(5000) for _ in range(5)), key=lambda c: c["sign_us"] + c["verify_us"])
+        print(f"signing cost per lockstep frame (frame + answer, in-process, best of 5): sign {cost['sign_us']:.1f} us, "
+              f"verify {cost['verify_us']:.1f} us")
     ratios = []
     with tempfile.TemporaryDirectory() as tmp:
         for rep in range(args.repeat):
@@ -157,21 +166,31 @@ def main():
             ceiling = max(ways.values())
             print(f"ping-pong ceiling (pymavlink, two processes, UDP loopback): {ceiling:8.0f} round trips/s (the "
                   f"fastest of: " + ", ".join(f"{k} {v:.0f}" for k, v in ways.items()) + ")")
-            res = fly_two_process("square", args.controller, "lockstep", args.wind, None, 1, f"{tmp}/ls{rep}",
-                                  lockstep_wait=args.lockstep_wait)
-            s = json.loads((Path(res["logs"]["run"]) / "plant" / "summary.json").read_text())
-            steps = s["frames"] / s["wall_time_s"]
-            ratios.append(steps / ceiling)
-            print(f"lockstep square ({args.controller}, {s['frames']} frames, 500 Hz / 1 kHz, "
-                  f"{res['placement']['wait']}): {steps:8.0f} steps/s, "
-                  f"real-time factor {s['real_time_factor']:.1f}x, ratio to ceiling {steps / ceiling:.2f} "
-                  f"(launcher wall time incl. start-up and k-means training {res['wall_time_s']:.1f} s)")
+            steps = {}
+            for signing in ((False, True) if args.signing else (False,)):
+                res = fly_two_process("square", args.controller, "lockstep", args.wind, None, 1,
+                                      f"{tmp}/ls{rep}{'s' if signing else ''}", lockstep_wait=args.lockstep_wait,
+                                      signing=signing)
+                s = json.loads((Path(res["logs"]["run"]) / "plant" / "summary.json").read_text())
+                steps[signing] = (s["frames"] / s["wall_time_s"], s["real_time_factor"])
+                if not signing:
+                    ratios.append(steps[False][0] / ceiling)
+                print(f"lockstep square ({args.controller}, {s['frames']} frames, 500 Hz / 1 kHz, "
+                      f"{res['placement']['wait']}, {'signed' if signing else 'unsigned'}): {steps[signing][0]:8.0f} "
+                      f"steps/s, real-time factor {s['real_time_factor']:.1f}x, ratio to ceiling "
+                      f"{steps[signing][0] / ceiling:.2f} (launcher wall time incl. start-up and k-means training "
+                      f"{res['wall_time_s']:.1f} s)")
+            if args.signing:
+                (u, ur), (g, gr) = steps[False], steps[True]
+                print(f"signing: unsigned {u:.0f} steps/s ({ur:.1f}x real time) | signed {g:.0f} steps/s "
+                      f"({gr:.1f}x real time, {100 * (g / u - 1):+.1f} %; target >= 8x)")
         if args.repeat > 1:
             ratios.sort()
             print(f"ratio to ceiling over {args.repeat} repeats: median {ratios[len(ratios) // 2]:.2f}, "
                   f"min {ratios[0]:.2f}, max {ratios[-1]:.2f}, {sum(r >= 0.5 for r in ratios)} of {args.repeat} "
                   f">= 0.5")
-        rt = fly_two_process(args.realtime_mission, args.controller, "realtime", args.wind, None, 1, f"{tmp}/rt")
+        rt = fly_two_process(args.realtime_mission, args.controller, "realtime", args.wind, None, 1, f"{tmp}/rt",
+                             signing=False)
         r = json.loads((Path(rt["logs"]["run"]) / "plant" / "summary.json").read_text())
         lat = r["latency_ms"]
         print(f"realtime {args.realtime_mission}: latency median {lat['median']:.3f} ms, p99 {lat['p99']:.3f} ms, "

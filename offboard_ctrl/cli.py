@@ -4,6 +4,7 @@
                   [--adaptation LAW] [--activation paper|gaussian] [--centres FILE | --seed N --wind W]
                   [--listen-port 14540] [--vehicle-address HOST:PORT] [--system-id 2] [--target-system 1]
                   [--log-dir DIR] [--peer-timeout-s 10] [--nominal-rate-hz 500] [--host 127.0.0.1]
+                  [--signing-key-file PATH]
 
 Exit status: 0 mission complete or stopped by SIGINT/SIGTERM; 2 bad arguments, configuration, mission,
 centres, signing key or a port in use (one line on stderr); 3 no telemetry for --peer-timeout-s; 4 the vehicle

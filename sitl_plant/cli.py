@@ -4,6 +4,7 @@
                [--clock lockstep|realtime] [--mission NAME|FILE | --start-ned N,E,D [--start-yaw-deg Y]]
                [--duration-s T] [--listen-port P] [--controller-address HOST:PORT] [--gcs-address HOST:PORT|none]
                [--log-dir DIR] [--tlog-wall-clock] [--tlog-frames] [--give-up-after-wall-s S|never]
+               [--signing-key-file PATH]
     sitl-plant wind --altitude-m H --w20-kt W --airspeed-m-s V --dt S --seconds T --seed N --out FILE.csv
 
 Without --config the packaged default (sitl_plant/data/plant.yaml) is used; flags override its values. A relative

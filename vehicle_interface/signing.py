@@ -87,14 +87,17 @@ def now_units(clock=time.time) -> int:
     return int((clock() - EPOCH_2015_S) * UNITS_PER_S)
 
 
+_EXTRA = [bytes((i,)) for i in range(256)]
+
+
 def _crc(data, start: int, body_end: int, crc_extra: int) -> int:
-    return crc16(bytes((crc_extra,)), crc16(data[start + 1:body_end], 0xFFFF))
+    return crc16(_EXTRA[crc_extra], crc16(data[start + 1:body_end], 0xFFFF))
 
 
 if crc16 is None:                           # pragma: no cover - fastcrc is a dependency
     def _crc(data, start, body_end, crc_extra):         # noqa: F811
         x = mavlink.x25crc(bytes(data[start + 1:body_end]))
-        x.accumulate(bytes((crc_extra,)))
+        x.accumulate(_EXTRA[crc_extra])
         return x.crc
 
 
@@ -105,6 +108,7 @@ class Signer:
         if len(key) != KEY_BYTES:
             raise SigningError(f"a signing key is {KEY_BYTES} bytes, got {len(key)}")
         self.key, self.link_id, self.clock = bytes(key), link_id & 0xFF, clock
+        self._link_byte = bytes((self.link_id,))
         self.timestamp = 0                  # the last timestamp sent
         self.signed = 0
 
@@ -114,10 +118,8 @@ class Signer:
         cls = _MAP.get(packet[7] | (packet[8] << 8) | (packet[9] << 16))
         if cls is None:
             raise ValueError("cannot sign a message id outside the dialect (its CRC_EXTRA is unknown)")
-        head = bytearray(packet[:body_end])
-        head[2] |= _SIGNED
-        body = bytes(head) + _CRC.pack(_crc(head, 0, body_end, cls.crc_extra)) + bytes((self.link_id,)) \
-            + _TS.pack(timestamp)[:6]
+        head = packet[:2] + bytes((packet[2] | _SIGNED,)) + packet[3:body_end]
+        body = head + _CRC.pack(_crc(head, 0, body_end, cls.crc_extra)) + self._link_byte + _TS.pack(timestamp)[:6]
         return body + _sha256(self.key + body).digest()[:6]
 
     def sign(self, datagram: bytes) -> bytes:
@@ -260,6 +262,28 @@ def signed(transport, key: bytes | None, accept_unsigned=frozenset(), link_id: i
         return transport
     return SignedTransport(transport, Signer(key, link_id),
                            Verifier(key, accept_unsigned, max_datagram_bytes=max_datagram_bytes))
+
+
+def cost_per_frame_us(n: int = 20000) -> dict:
+    """CPU microseconds to sign and to verify one lockstep frame's traffic (HIGHRES_IMU + ODOMETRY one way,
+    SET_ACTUATOR_CONTROL_TARGET back), in this process: the work signing adds to a frame's critical path."""
+    mav = mavlink.MAVLink(None, 1, 1)
+    frame = bytes(mavlink.MAVLink_highres_imu_message(1, 0, 0, -9.81, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 63, 0).pack(mav)) \
+        + bytes(mavlink.MAVLink_odometry_message(1, 1, 1, 0, 0, -2, [1, 0, 0, 0], 0, 0, 0, 0, 0, 0, [0.0] * 21,
+                                                 [0.0] * 21, 0, 0, 0).pack(mav))
+    answer = bytes(mavlink.MAVLink_set_actuator_control_target_message(1, 0, 1, 1, [0.5] * 8).pack(mav))
+    key = new_key()
+    signer, verifier = Signer(key), Verifier(key)
+    perf = time.perf_counter
+    t0 = perf()
+    signed_data = [(signer.sign(frame), signer.sign(answer)) for _ in range(n)]
+    t1 = perf()
+    for f, a in signed_data:
+        verifier.check(f)
+        verifier.check(a)
+    t2 = perf()
+    assert verifier.accepted == 3 * n
+    return {"sign_us": 1e6 * (t1 - t0) / n, "verify_us": 1e6 * (t2 - t1) / n}
 
 
 def signing_stats(transport) -> dict:

@@ -255,6 +255,7 @@ def session(tmp_path_factory):
         fly(150)
         rec.stale_usec = 150 * DT_US - 700                        # never seen, older than the newest
         peer.send_frame(hover_measurement(PLAN, rec.stale_usec))
+        time.sleep(0.1)                                           # polled alone (else superseded by the next)
         fly(151, pos_ned_m=(math.nan, 1.0, -2.0))                 # non-finite telemetry
         rec.nan_answer = rec.answers[-1]
         for k in range(152, 300):

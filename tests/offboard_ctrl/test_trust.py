@@ -182,3 +182,12 @@ def test_poll_drains_the_socket_to_the_newest_frame():
     finally:
         ctrl_t.close()
         veh_t.close()
+
+
+def test_a_bad_key_file_is_a_one_line_error_and_exit_2(tmp_path, capsys):
+    from offboard_ctrl.cli import main
+    assert main(["--mission", "hover", "--controller", "SF", "--listen-port", "0", "--log-dir", str(tmp_path / "l"),
+                 "--signing-key-file", str(tmp_path / "missing.key")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("offboard-ctrl: error: cannot read the signing key file") and "\n" not in err
+    assert not (tmp_path / "l").exists()

@@ -86,3 +86,12 @@ def test_unsigned_gcs_reads_but_cannot_command(tmp_path):
     proc.gt.close()
     proc.tlog.close()
     proc.status.close()
+
+
+def test_a_bad_key_is_a_one_line_error_and_exit_2(tmp_path, capsys, monkeypatch):
+    from sitl_plant.cli import main
+    monkeypatch.setenv(sg.KEY_ENV, "not-hex")
+    assert main(["--listen-port", "0", "--log-dir", str(tmp_path / "l")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == "sitl-plant: $SITL_SIGNING_KEY: a signing key is 32 raw bytes or 64 hex digits, got 7 bytes"
+    assert not (tmp_path / "l").exists()
