@@ -154,8 +154,8 @@ def main():
           + ", ".join(f"{k} {v:.1f} us" for k, v in bare.items()))
     if args.signing:
         cost = min((cost_per_frame_us(5000) for _ in range(5)), key=lambda c: c["sign_us"] + c["verify_us"])
-        print(f"signing cost per lockstep frame (frame + answer, in-process, best of 5): sign {cost['sign_us']:.1f} us, "
-              f"verify {cost['verify_us']:.1f} us")
+        print(f"signing cost per lockstep frame (frame + answer, in-process, best of 5): sign {cost['sign_us']:.1f} "
+              f"us, verify {cost['verify_us']:.1f} us")
     ratios = []
     with tempfile.TemporaryDirectory() as tmp:
         for rep in range(args.repeat):

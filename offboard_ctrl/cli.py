@@ -193,6 +193,15 @@ def setup(args):
     return ControllerProcess(link, controller, plan, log, options)
 
 
+def rejects_note(link_stats: dict, time_jumps: int) -> str:
+    """', ignored: ...' naming every non-zero reject count of the run (signing, pinning, junk), or ''."""
+    counts = dict(link_stats.get("signing", {}).get("rejected_by_reason", {}))
+    counts.update(link_stats.get("ignored_by_reason", {}), **link_stats.get("rejected_datagrams", {}),
+                  malformed_datagrams=link_stats.get("malformed_datagrams", 0), time_jumps=time_jumps)
+    shown = [f"{v} {k.replace('_', ' ')}" for k, v in counts.items() if v]
+    return f", ignored: {', '.join(shown)}" if shown else ""
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
@@ -215,7 +224,8 @@ def main(argv=None) -> int:
     finally:
         proc.link.close()
     print(f"{PROG}: {proc.exit_reason}; {proc.frames} frames answered, {proc.resends} re-sends, "
-          f"{proc.held} held; logs in {proc.log.dir}", file=sys.stderr)
+          f"{proc.held} held{rejects_note(proc.link.stats(), proc.time_jumps)}; logs in {proc.log.dir}",
+          file=sys.stderr)
     return code
 
 

@@ -4,7 +4,8 @@
 message)] (message None for ids outside `wanted`: CRC-checked, not unpacked; HIGHRES_IMU and ODOMETRY as
 fast-path records with pymavlink's field names); MAVLink 2 only, strict: a datagram over MAX_DATAGRAM_BYTES or
 starting with the MAVLink 1 marker is rejected by its size or first byte before any parse (counted in
-`rejected`), and a datagram with any part that does not parse counts once in `malformed` (junk costs O(1)). Encoders for HEARTBEAT, SET_ACTUATOR_CONTROL_TARGET (fast path), MISSION_CURRENT, STATUSTEXT.
+`rejected`), and a datagram with any part that does not parse counts once in `malformed` (junk costs O(1)).
+Encoders for HEARTBEAT, SET_ACTUATOR_CONTROL_TARGET (fast path), MISSION_CURRENT, STATUSTEXT.
 The framing is vehicle_interface.mavlink2's; the wire is specified in docs/protocol.md.
 """
 from __future__ import annotations

@@ -18,7 +18,8 @@ from vehicle_interface.vehicle import VehicleParams
 
 from .actuators import normalized_controls
 from .codec import (COMP_ID_AUTOPILOT, COMP_ID_ONBOARD_COMPUTER, MAV_STATES_ENDED, MISSION_STATE_ACTIVE,
-                    MODE_FLAG_ARMED, MSG_ID_HEARTBEAT, MSG_ID_HIGHRES_IMU, MSG_ID_ODOMETRY, MSG_ID_STATUSTEXT, MavlinkCodec)
+                    MODE_FLAG_ARMED, MSG_ID_HEARTBEAT, MSG_ID_HIGHRES_IMU, MSG_ID_ODOMETRY, MSG_ID_STATUSTEXT,
+                    MavlinkCodec)
 from .measurement import Measurement
 
 

@@ -165,11 +165,11 @@ def test_a_child_that_dies_early_is_reported_and_nothing_is_left_behind(short_ho
     started = []
     real_start = launcher._start
 
-    def start_on_busy_port(name, args, run_dir, cpu=None):
+    def start_on_busy_port(name, args, run_dir, cpu=None, env=None):
         if name == "plant":      # the plant's own port is taken: it must exit 2 with a one-line error
             args = list(args)
             args[args.index("--listen-port") + 1] = str(busy)
-        child = real_start(name, args, run_dir, cpu)
+        child = real_start(name, args, run_dir, cpu, env)
         started.append(child.proc.pid)
         return child
 

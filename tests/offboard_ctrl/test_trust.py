@@ -191,3 +191,12 @@ def test_a_bad_key_file_is_a_one_line_error_and_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert err.startswith("offboard-ctrl: error: cannot read the signing key file") and "\n" not in err
     assert not (tmp_path / "l").exists()
+
+
+def test_the_exit_line_names_every_reject():
+    from offboard_ctrl.cli import rejects_note
+    stats = {"signing": {"rejected_by_reason": {"unsigned": 2, "replayed": 0}}, "malformed_datagrams": 3,
+             "ignored_by_reason": {"wrong_address": 1, "wrong_system": 0}, "rejected_datagrams": {"oversized": 4}}
+    assert rejects_note(stats, 1) == ", ignored: 2 unsigned, 1 wrong address, 4 oversized, 3 malformed datagrams, " \
+                                     "1 time jumps"
+    assert rejects_note({"signing": {"enabled": False}, "malformed_datagrams": 0}, 0) == ""
