@@ -30,6 +30,9 @@ def test_signed_plant_applies_only_signed_setpoints(tmp_path):
             ctrl_raw.send(sg.Signer(OTHER_KEY).sign(full), PLANT_ADDR)     # the wrong key
             ctrl_raw.send(full, PLANT_ADDR)                                # unsigned
             ctrl_raw.send(box["captured"], PLANT_ADDR)                     # a replay of a genuine one
+            mav1 = mavlink.MAVLink(None, srcSystem=2, srcComponent=191)
+            ctrl_raw.send(bytes(mavlink.MAVLink_set_actuator_control_target_message(
+                t, 0, 1, 1, [0.0, 0.0, 0.0, 1.0] + [0.0] * 4).pack(mav1, force_mavlink1=True)), PLANT_ADDR)
         if k == 2:
             box["captured"] = ctrl_t.signer.sign(c.setpoint(t, sp))
             return [box["captured"]]                                       # sent as it is (already signed)
@@ -47,6 +50,7 @@ def test_signed_plant_applies_only_signed_setpoints(tmp_path):
     s = json.loads((tmp_path / "summary.json").read_text())
     rej = s["signing"]["rejected_by_reason"]
     assert s["signing"]["enabled"] and rej["bad_signature"] == 1 and rej["unsigned"] == 1 and rej["replayed"] == 1
+    assert rej["malformed"] == 1                                           # the MAVLink 1 setpoint
     assert s["setpoints"]["accepted"] == 50 and s["setpoints"]["ignored"] == 0
     assert s["signing"]["signed_sent"] > 100                               # every frame went out signed
     assert all(m.get_msgbuf()[2] & 1 for m in ctrl.received)
@@ -74,6 +78,10 @@ def test_unsigned_gcs_reads_but_cannot_command(tmp_path):
 
     disarm = mavlink.MAVLink_command_long_message(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
     assert exchange(disarm) == [] and proc.plant.armed                     # unsigned command: ignored
+    forger = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    forger.signing.secret_key, forger.signing.sign_outgoing = OTHER_KEY, True
+    forger.signing.timestamp = sg.now_units()
+    assert exchange(disarm, forger) == [] and proc.plant.armed             # signed with another key: ignored
     params = exchange(mavlink.MAVLink_param_request_list_message(1, 1))
     assert [m.param_id for m in params] == ["SIM_FRAME_HZ", "SIM_PHYS_HZ", "SIM_CTRL_SYSID"]
     assert all(m.get_msgbuf()[2] & 1 for m in params)                     # the replies are signed
@@ -82,7 +90,8 @@ def test_unsigned_gcs_reads_but_cannot_command(tmp_path):
     signed_gcs.signing.timestamp = sg.now_units()
     ack, = exchange(disarm, signed_gcs)                                    # signed with the key: obeyed
     assert ack.get_type() == "COMMAND_ACK" and not proc.plant.armed
-    assert plant_t.signing_stats()["rejected_by_reason"]["unsigned"] == 1
+    rej = plant_t.signing_stats()["rejected_by_reason"]
+    assert rej["unsigned"] == 1 and rej["bad_signature"] == 1
     proc.gt.close()
     proc.tlog.close()
     proc.status.close()
