@@ -56,7 +56,9 @@ def test_every_law_and_activation_flies_and_its_logs_read(adaptation, activation
     gt = read_groundtruth(run)
     assert len(gt["time_s"]) == 501
     clog = read_controller(run)
-    assert len(clog["time_s"]) >= 499 and np.isfinite(clog["u_thrust"]).all()
+    # realtime: a frame queued behind a newer one is superseded, not answered (the controller drains to the newest)
+    superseded = json.loads((run / "controller" / "summary.json").read_text())["link"]["superseded_frames"]
+    assert len(clog["time_s"]) + superseded >= 499 and np.isfinite(clog["u_thrust"]).all()
     norms = theta_norms(clog)
     assert set(norms) == {"x", "y", "z", "psi"}
     assert all(np.isfinite(v[1][1:]).all() for v in norms.values())
