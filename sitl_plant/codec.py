@@ -16,6 +16,7 @@ from vehicle_interface.geo import FlatEarth
 from vehicle_interface.mavlink2 import FastMessage, Mavlink2Decoder, fast_packing
 
 from . import mission_protocol as mp
+from .commander import SetAttitudeTarget, SetPositionTargetLocal  # the records the commander consumes
 from .config import MavlinkConfig
 from .parameters import ParamValue
 from .telemetry import TelemetryFields
@@ -129,16 +130,6 @@ GPS_HDOP, GPS_VDOP = 0.7, 1.0
 GPS_H_ACC_MM, GPS_V_ACC_MM, GPS_VEL_ACC_MM_S = 300, 500, 100
 UINT16_UNKNOWN = 65535
 
-ATTITUDE_TARGET_RATES_IGNORE = 0b111        # body roll, pitch, yaw rate bits (1, 2, 4)
-ATTITUDE_TARGET_THRUST_BODY_SET = 32
-ATTITUDE_TARGET_THROTTLE_IGNORE = 64
-ATTITUDE_TARGET_ATTITUDE_IGNORE = 128
-POSITION_TARGET_POS_IGNORE = 0b111
-POSITION_TARGET_VEL_IGNORE = 0b111 << 3
-POSITION_TARGET_ACC_IGNORE = 0b111 << 6
-POSITION_TARGET_FORCE_SET = 512
-POSITION_TARGET_YAW_IGNORE = 1024
-POSITION_TARGET_YAW_RATE_IGNORE = 2048
 
 
 class BatteryState(NamedTuple):
@@ -147,71 +138,6 @@ class BatteryState(NamedTuple):
     current_a: float            # < 0: not measured
     remaining_pct: int          # 0..100, -1: not estimated
     consumed_mah: float         # < 0: not measured
-
-
-class SetAttitudeTarget(NamedTuple):
-    """SET_ATTITUDE_TARGET: q_wxyz body FRD -> NED, body rates FRD, thrust 0..1 (thrust_body_frd_01 None when
-    the dialect's message has no thrust_body); the type_mask bits say which fields to ignore."""
-    sysid: int
-    compid: int
-    time_boot_ms: int
-    target_system: int
-    target_component: int
-    type_mask: int
-    q_wxyz: tuple
-    body_rate_frd_rad_s: tuple
-    thrust_01: float
-    thrust_body_frd_01: tuple | None
-    raw: bytes
-
-    @property
-    def rates_ignored(self) -> bool:
-        return self.type_mask & ATTITUDE_TARGET_RATES_IGNORE == ATTITUDE_TARGET_RATES_IGNORE
-
-    @property
-    def attitude_ignored(self) -> bool:
-        return bool(self.type_mask & ATTITUDE_TARGET_ATTITUDE_IGNORE)
-
-    @property
-    def thrust_ignored(self) -> bool:
-        return bool(self.type_mask & ATTITUDE_TARGET_THROTTLE_IGNORE)
-
-
-class SetPositionTargetLocal(NamedTuple):
-    """SET_POSITION_TARGET_LOCAL_NED in `frame` (a MAV_FRAME); the type_mask bits say which fields to ignore."""
-    sysid: int
-    compid: int
-    time_boot_ms: int
-    target_system: int
-    target_component: int
-    frame: int
-    type_mask: int
-    pos_ned_m: tuple
-    vel_ned_m_s: tuple
-    acc_ned_m_s2: tuple
-    yaw_rad: float
-    yaw_rate_rad_s: float
-    raw: bytes
-
-    @property
-    def pos_ignored(self) -> bool:
-        return self.type_mask & POSITION_TARGET_POS_IGNORE == POSITION_TARGET_POS_IGNORE
-
-    @property
-    def vel_ignored(self) -> bool:
-        return self.type_mask & POSITION_TARGET_VEL_IGNORE == POSITION_TARGET_VEL_IGNORE
-
-    @property
-    def acc_ignored(self) -> bool:
-        return self.type_mask & POSITION_TARGET_ACC_IGNORE == POSITION_TARGET_ACC_IGNORE
-
-    @property
-    def yaw_ignored(self) -> bool:
-        return bool(self.type_mask & POSITION_TARGET_YAW_IGNORE)
-
-    @property
-    def yaw_rate_ignored(self) -> bool:
-        return bool(self.type_mask & POSITION_TARGET_YAW_RATE_IGNORE)
 
 
 class SetMode(NamedTuple):
@@ -259,15 +185,17 @@ RELAYED_RECORDS = (StatusText, MissionCurrent, Heartbeat)           # the contro
 
 def _set_attitude_target(m, src, comp, raw):
     tb = getattr(m, "thrust_body", None)
-    return SetAttitudeTarget(src, comp, m.time_boot_ms, m.target_system, m.target_component, m.type_mask,
-                             tuple(m.q), (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate), m.thrust,
-                             tuple(tb) if tb is not None else None, raw)
+    return SetAttitudeTarget(m.type_mask, tuple(m.q), (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate),
+                             m.thrust, sysid=src, compid=comp, time_boot_ms=m.time_boot_ms,
+                             target_system=m.target_system, target_component=m.target_component,
+                             thrust_body_frd_01=tuple(tb) if tb is not None else None, raw=raw)
 
 
 def _set_position_target(m, src, comp, raw):
-    return SetPositionTargetLocal(src, comp, m.time_boot_ms, m.target_system, m.target_component,
-                                  m.coordinate_frame, m.type_mask, (m.x, m.y, m.z), (m.vx, m.vy, m.vz),
-                                  (m.afx, m.afy, m.afz), m.yaw, m.yaw_rate, raw)
+    return SetPositionTargetLocal(m.type_mask, (m.x, m.y, m.z), (m.vx, m.vy, m.vz), m.yaw, m.yaw_rate,
+                                  frame=m.coordinate_frame, acc_ned_m_s2=(m.afx, m.afy, m.afz), sysid=src,
+                                  compid=comp, time_boot_ms=m.time_boot_ms, target_system=m.target_system,
+                                  target_component=m.target_component, raw=raw)
 
 
 def _command_int(m, src, comp, raw):

@@ -11,70 +11,92 @@ detected, auto disarm) wait in `take_texts()`. Telemetry state: `armed`, `mode`,
 
 `est`: the autopilot's estimate, NED / body FRD (fields pos_ned_m, vel_ned_m_s, q_wxyz, as
 vehicle_interface.telemetry.TelemetryFrame); `landed`: the ground model's landed flag (PlantSim.landed);
-`offboard_input`: the newest offboard setpoint decoded since the last frame (AttitudeSetpoint or
-LocalNedSetpoint), or None. `params`: anything with `get(name) -> float` (sitl_plant.parameters.ParamStore); the
+`offboard_input`: the newest offboard setpoint decoded since the last frame (SetAttitudeTarget or
+SetPositionTargetLocal), or None. `params`: anything with `get(name) -> float` (sitl_plant.parameters.ParamStore); the
 names read are PX4_PARAMS / ARDUPILOT_PARAMS. Rules, texts and their sources: docs/vehicle.md.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 from .dialects import Dialect, Mav
+from .inner_loops import (AttitudeTarget, ClimbRateAttitudeTarget, PositionTarget, RateTarget,  # noqa: F401
+                          VelocityTarget)
 
 NATIVE = "native"
 MOTORS_OFF = "motors_off"
 FORCE_MAGIC = 21196          # COMPONENT_ARM_DISARM param2: forced (both firmwares)
 
 
-# -- targets for the inner loops (the records of sitl_plant/inner_loops.py; the lead unifies them at merge) -------
+# -- offboard setpoints as decoded from the wire: sitl_plant.codec's decoders make these records ----------------
 
-class RateTarget(NamedTuple):
-    omega_frd_rad_s: tuple
-    thrust_01: float
-
-
-class AttitudeTarget(NamedTuple):
-    q_wxyz: tuple
-    thrust_01: float
-    yaw_rate_rad_s: float | None = None
-
-
-class VelocityTarget(NamedTuple):
-    vel_ned_m_s: tuple
-    yaw_rad: float | None = None
-
-
-class PositionTarget(NamedTuple):
-    pos_ned_m: tuple
-    yaw_rad: float | None = None
-    vel_ff_ned_m_s: tuple = (0.0, 0.0, 0.0)
-
-
-class ClimbRateAttitudeTarget(NamedTuple):
-    q_wxyz: tuple
-    climb_rate_m_s: float
-
-
-# -- offboard setpoints as decoded from the wire (the codec maps its records onto these) ------------------------
-
-class AttitudeSetpoint(NamedTuple):
-    """SET_ATTITUDE_TARGET: type_mask bits 1|2|4 ignore body roll/pitch/yaw rate, 64 thrust, 128 attitude."""
+class SetAttitudeTarget(NamedTuple):
+    """SET_ATTITUDE_TARGET: q_wxyz body FRD -> NED, body rates FRD (rad/s), thrust 0..1 (thrust_body_frd_01 None
+    when the message has no thrust_body); type_mask bits 1|2|4 ignore body roll/pitch/yaw rate, 64 thrust, 128
+    attitude. sysid/compid: the sender; raw: the message's bytes (for the tlog)."""
     type_mask: int
     q_wxyz: tuple
-    body_rates_frd_rad_s: tuple
+    body_rate_frd_rad_s: tuple
     thrust_01: float
+    sysid: int = 0
+    compid: int = 0
+    time_boot_ms: int = 0
+    target_system: int = 0
+    target_component: int = 0
+    thrust_body_frd_01: tuple | None = None
+    raw: bytes = b""
+
+    @property
+    def rates_ignored(self) -> bool:
+        return self.type_mask & ATT_IGNORE_RATES == ATT_IGNORE_RATES
+
+    @property
+    def attitude_ignored(self) -> bool:
+        return bool(self.type_mask & ATT_IGNORE_ATTITUDE)
+
+    @property
+    def thrust_ignored(self) -> bool:
+        return bool(self.type_mask & ATT_IGNORE_THRUST)
 
 
-class LocalNedSetpoint(NamedTuple):
-    """SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED): type_mask bits 1|2|4 ignore x/y/z position, 8|16|32
-    velocity, 1024 yaw, 2048 yaw rate."""
+class SetPositionTargetLocal(NamedTuple):
+    """SET_POSITION_TARGET_LOCAL_NED in `frame` (MAV_FRAME, 1 = LOCAL_NED): type_mask bits 1|2|4 ignore x/y/z
+    position, 8|16|32 velocity, 64|128|256 acceleration, 1024 yaw, 2048 yaw rate."""
     type_mask: int
     pos_ned_m: tuple
     vel_ned_m_s: tuple
     yaw_rad: float
     yaw_rate_rad_s: float
+    frame: int = 1
+    acc_ned_m_s2: tuple = (math.nan, math.nan, math.nan)
+    sysid: int = 0
+    compid: int = 0
+    time_boot_ms: int = 0
+    target_system: int = 0
+    target_component: int = 0
+    raw: bytes = b""
+
+    @property
+    def pos_ignored(self) -> bool:
+        return self.type_mask & POS_IGNORE_POSITION == POS_IGNORE_POSITION
+
+    @property
+    def vel_ignored(self) -> bool:
+        return self.type_mask & POS_IGNORE_VELOCITY == POS_IGNORE_VELOCITY
+
+    @property
+    def acc_ignored(self) -> bool:
+        return self.type_mask & POS_IGNORE_ACCELERATION == POS_IGNORE_ACCELERATION
+
+    @property
+    def yaw_ignored(self) -> bool:
+        return bool(self.type_mask & POS_IGNORE_YAW)
+
+    @property
+    def yaw_rate_ignored(self) -> bool:
+        return bool(self.type_mask & POS_IGNORE_YAW_RATE)
 
 
 ATT_IGNORE_RATES = 1 | 2 | 4
@@ -83,6 +105,8 @@ ATT_IGNORE_ATTITUDE = 128
 POS_IGNORE_POSITION = 1 | 2 | 4
 POS_IGNORE_VELOCITY = 8 | 16 | 32
 POS_IGNORE_YAW = 1024
+POS_IGNORE_YAW_RATE = 2048
+POS_IGNORE_ACCELERATION = 64 | 128 | 256
 
 
 @dataclass(frozen=True)
@@ -259,7 +283,7 @@ class Commander:
         self._sp_last_us = t_us
         self._sp = sp
         # PX4 mavlink_receiver: attitude (not ignored), velocity or position setpoints engage attitude control
-        self._offboard_attitude = not (isinstance(sp, AttitudeSetpoint) and sp.type_mask & ATT_IGNORE_ATTITUDE)
+        self._offboard_attitude = not (isinstance(sp, SetAttitudeTarget) and sp.type_mask & ATT_IGNORE_ATTITUDE)
 
     def offboard_available(self, t_us: int) -> bool:
         """Setpoints stream at >= 2 Hz (no gap over 0.5 s) for more than 1 s, the newest under 0.5 s old."""
@@ -690,7 +714,7 @@ class Commander:
         speed = self.p("MPC_TKO_SPEED") if self.px4 else self.p("PILOT_SPEED_UP") / 100.0
         hold = self._hold_target(est)
         down = max(hold.pos_ned_m[2] - speed * dt_s, self._goal_down_m)
-        self._hold = hold._replace(pos_ned_m=(hold.pos_ned_m[0], hold.pos_ned_m[1], down),
+        self._hold = replace(hold, pos_ned_m=(hold.pos_ned_m[0], hold.pos_ned_m[1], down),
                                    vel_ff_ned_m_s=(0.0, 0.0, -speed if down > self._goal_down_m else 0.0))
         if abs(est.pos_ned_m[2] - self._goal_down_m) < 0.2 and down == self._goal_down_m:
             self._phase = ""
@@ -716,7 +740,7 @@ class Commander:
         height = self.home.pos_ned_m[2] - est.pos_ned_m[2]
         v = self._land_speed(height)
         down = min(hold.pos_ned_m[2] + v * dt_s, est.pos_ned_m[2] + 1.0)
-        self._hold = hold._replace(pos_ned_m=(hold.pos_ned_m[0], hold.pos_ned_m[1], down),
+        self._hold = replace(hold, pos_ned_m=(hold.pos_ned_m[0], hold.pos_ned_m[1], down),
                                    vel_ff_ned_m_s=(0.0, 0.0, v))
         return self._hold
 
@@ -751,13 +775,13 @@ class Commander:
         hold = self._hold_target(est)
         if self._phase == "climb":
             down = max(hold.pos_ned_m[2] - climb * dt_s, self._goal_down_m)
-            self._hold = hold._replace(pos_ned_m=(hold.pos_ned_m[0], hold.pos_ned_m[1], down))
+            self._hold = replace(hold, pos_ned_m=(hold.pos_ned_m[0], hold.pos_ned_m[1], down))
             if abs(est.pos_ned_m[2] - self._goal_down_m) < 0.3:
                 self._phase = "return"
             return self._hold
         if self._phase == "return":
             ne = _step_towards(hold.pos_ned_m[:2], home[:2], speed * dt_s)
-            self._hold = hold._replace(pos_ned_m=(ne[0], ne[1], hold.pos_ned_m[2]))
+            self._hold = replace(hold, pos_ned_m=(ne[0], ne[1], hold.pos_ned_m[2]))
             if math.dist(est.pos_ned_m[:2], home[:2]) < 0.5:
                 self._phase = "loiter"
                 delay = self.p("RTL_LAND_DELAY") if self.px4 else self.p("RTL_LOIT_TIME") / 1000.0
@@ -776,9 +800,9 @@ class Commander:
         """PX4 OFFBOARD: SET_ATTITUDE_TARGET (attitude wins over rates if both; q with norm < 0.001 ignored) or
         SET_POSITION_TARGET_LOCAL_NED (position, else velocity)."""
         sp = self._sp
-        if isinstance(sp, AttitudeSetpoint):
+        if isinstance(sp, SetAttitudeTarget):
             target = _attitude_or_rates(sp)
-        elif isinstance(sp, LocalNedSetpoint):
+        elif isinstance(sp, SetPositionTargetLocal):
             target = _local_ned(sp)
         else:
             target = None
@@ -793,16 +817,16 @@ class Commander:
         if sp is None:
             return ClimbRateAttitudeTarget(_level_q(est.q_wxyz), 0.0) if self.mode == "GUIDED_NOGPS" else None
         if self._offboard_lost(t_us, self.p("GUID_TIMEOUT")):
-            if isinstance(sp, AttitudeSetpoint):
+            if isinstance(sp, SetAttitudeTarget):
                 return ClimbRateAttitudeTarget(_level_q(est.q_wxyz), 0.0)
             return VelocityTarget((0.0, 0.0, 0.0), None)
-        if isinstance(sp, AttitudeSetpoint):
+        if isinstance(sp, SetAttitudeTarget):
             return self._ardu_attitude(sp, est)
-        if isinstance(sp, LocalNedSetpoint) and self.mode == "GUIDED":
+        if isinstance(sp, SetPositionTargetLocal) and self.mode == "GUIDED":
             return _local_ned(sp)
         return None
 
-    def _ardu_attitude(self, sp: AttitudeSetpoint, est):
+    def _ardu_attitude(self, sp: SetAttitudeTarget, est):
         """GCS_MAVLink_Copter handle SET_ATTITUDE_TARGET: thrust is thrust with GUID_OPTIONS bit 3, else a climb
         rate (0.5 hold; 0..1 -> -max down .. +max up); THROTTLE_IGNORE rejected; rates all or none."""
         if sp.type_mask & ATT_IGNORE_THRUST:
@@ -812,7 +836,7 @@ class Commander:
         if thrust_is_thrust:
             target = AttitudeTarget(q, sp.thrust_01)
             if sp.type_mask & ATT_IGNORE_ATTITUDE and not sp.type_mask & ATT_IGNORE_RATES:
-                target = RateTarget(tuple(sp.body_rates_frd_rad_s), sp.thrust_01)
+                target = RateTarget(tuple(sp.body_rate_frd_rad_s), sp.thrust_01)
         else:
             up = self.p("PILOT_SPEED_UP") / 100.0
             down = self.p("WPNAV_SPEED_DN") / 100.0
@@ -823,16 +847,16 @@ class Commander:
         return target
 
 
-def _attitude_or_rates(sp: AttitudeSetpoint):
+def _attitude_or_rates(sp: SetAttitudeTarget):
     q = sp.q_wxyz
     if not sp.type_mask & ATT_IGNORE_ATTITUDE and _finite(q) and math.sqrt(sum(x * x for x in q)) >= 0.001:
         return AttitudeTarget(tuple(q), sp.thrust_01)
-    if (sp.type_mask & ATT_IGNORE_RATES) != ATT_IGNORE_RATES and _finite(sp.body_rates_frd_rad_s):
-        return RateTarget(tuple(sp.body_rates_frd_rad_s), sp.thrust_01)
+    if (sp.type_mask & ATT_IGNORE_RATES) != ATT_IGNORE_RATES and _finite(sp.body_rate_frd_rad_s):
+        return RateTarget(tuple(sp.body_rate_frd_rad_s), sp.thrust_01)
     return None
 
 
-def _local_ned(sp: LocalNedSetpoint):
+def _local_ned(sp: SetPositionTargetLocal):
     yaw = None if sp.type_mask & POS_IGNORE_YAW or not math.isfinite(sp.yaw_rad) else sp.yaw_rad
     if not sp.type_mask & POS_IGNORE_POSITION and _finite(sp.pos_ned_m):
         vel = sp.vel_ned_m_s if not sp.type_mask & POS_IGNORE_VELOCITY and _finite(sp.vel_ned_m_s) else (0.0,) * 3

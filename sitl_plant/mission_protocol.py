@@ -17,6 +17,8 @@ from typing import NamedTuple
 from vehicle_interface.frames import ned_from_zup
 from vehicle_interface.geo import FlatEarth
 
+from .inner_loops import PositionTarget
+
 # common.xml values (checked against pymavlink in tests).
 FRAME_GLOBAL, FRAME_LOCAL_NED, FRAME_MISSION, FRAME_GLOBAL_RELATIVE_ALT = 0, 1, 2, 3
 FRAME_GLOBAL_INT, FRAME_GLOBAL_RELATIVE_ALT_INT = 5, 6
@@ -356,13 +358,6 @@ def _check_item(it: MissionItem) -> int:
 # ---------------------------------------------------------------------------------------------------------------
 # The mission runner (AUTO)
 # ---------------------------------------------------------------------------------------------------------------
-
-class PositionTarget(NamedTuple):
-    """Minimal stand-in for sitl_plant.inner_loops.PositionTarget (the lead unifies): NED m, rad, m/s."""
-    pos_ned_m: tuple
-    yaw_rad: float | None
-    vel_ff_ned_m_s: tuple = (0.0, 0.0, 0.0)
-
 
 class LandRequest(NamedTuple):
     """NAV_LAND: land at (n, e) m (None: where the vehicle is); the commander flies the descent."""

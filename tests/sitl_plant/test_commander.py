@@ -4,8 +4,8 @@ from types import SimpleNamespace
 
 import pytest
 
-from sitl_plant.commander import (MOTORS_OFF, NATIVE, AttitudeSetpoint, ClimbRateAttitudeTarget, Commander,
-                                  AttitudeTarget, GeofenceBox, Home, LocalNedSetpoint, PositionTarget, RateTarget,
+from sitl_plant.commander import (MOTORS_OFF, NATIVE, SetAttitudeTarget, ClimbRateAttitudeTarget, Commander,
+                                  AttitudeTarget, GeofenceBox, Home, SetPositionTargetLocal, PositionTarget, RateTarget,
                                   VelocityTarget)
 from sitl_plant.dialects import Mav, dialect_for
 
@@ -91,7 +91,7 @@ class Sim:
         return result, [t for _, t in texts]
 
 
-RATES_SP = AttitudeSetpoint(128, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5)   # body rates + thrust (type_mask 128)
+RATES_SP = SetAttitudeTarget(128, (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5)   # body rates + thrust (type_mask 128)
 ARM, DISARM = (Mav.CMD_COMPONENT_ARM_DISARM, 1.0), (Mav.CMD_COMPONENT_ARM_DISARM, 0.0)
 PX4_OFFBOARD = (Mav.CMD_DO_SET_MODE, 1.0, 6.0)
 PX4_HOLD = (Mav.CMD_DO_SET_MODE, 1.0, 4.0, 3.0)
@@ -235,7 +235,7 @@ def test_px4_preflight_auto_disarm():
 def _px4_in_offboard(overrides=None):
     s = Sim("px4", overrides)
     _px4_take_off(s)
-    hover = AttitudeSetpoint(0, LEVEL, (0.0, 0.0, 0.0), 0.5)
+    hover = SetAttitudeTarget(0, LEVEL, (0.0, 0.0, 0.0), 0.5)
     s.run(1.5, streaming(s, 0.05, hover))
     assert s.command(*PX4_OFFBOARD)[0] == Mav.RESULT_ACCEPTED
     s.run(1.0, streaming(s, 0.05, hover))
@@ -280,11 +280,11 @@ def test_px4_offboard_loss_actions(action, mode):
 def test_px4_offboard_targets_follow_the_setpoint_kind():
     s, hover = _px4_in_offboard()
     assert isinstance(s.step(hover), AttitudeTarget)                  # attitude wins when both are given
-    both = AttitudeSetpoint(0, (0.0, 0.0, 0.0, 0.0), (0.1, 0.0, 0.0), 0.6)   # q with norm < 0.001 ignored
+    both = SetAttitudeTarget(0, (0.0, 0.0, 0.0, 0.0), (0.1, 0.0, 0.0), 0.6)   # q with norm < 0.001 ignored
     assert s.step(both) == RateTarget((0.1, 0.0, 0.0), 0.6)
-    vel = LocalNedSetpoint(0b110111000111, (NAN,) * 3, (1.0, 0.0, 0.0), NAN, NAN)
+    vel = SetPositionTargetLocal(0b110111000111, (NAN,) * 3, (1.0, 0.0, 0.0), NAN, NAN)
     assert s.step(vel) == VelocityTarget((1.0, 0.0, 0.0), None)
-    pos = LocalNedSetpoint(0b100111111000, (5.0, 0.0, -3.0), (NAN,) * 3, 0.5, NAN)
+    pos = SetPositionTargetLocal(0b100111111000, (5.0, 0.0, -3.0), (NAN,) * 3, 0.5, NAN)
     assert s.step(pos) == PositionTarget((5.0, 0.0, -3.0), 0.5, (0.0, 0.0, 0.0))
 
 
@@ -293,7 +293,7 @@ def test_px4_rtl_returns_home_and_lands(return_alt_m, climb_to_m):
     """Return at RTL_RETURN_ALT, lower inside the 45 deg cone (13 m away: 13 m); texts as PX4 SITL gave them."""
     s, hover = _px4_in_offboard({"RTL_RETURN_ALT": return_alt_m})
     s.c.home = Home((0.0, 0.0, 0.0), origin_alt_amsl_m=490.0)
-    go = LocalNedSetpoint(0b110111111000, (12.0, -5.0, -3.0), (NAN,) * 3, NAN, NAN)
+    go = SetPositionTargetLocal(0b110111111000, (12.0, -5.0, -3.0), (NAN,) * 3, NAN, NAN)
     s.run(8.0, streaming(s, 0.05, go))
     assert math.dist(s.pos[:2], (12.0, -5.0)) < 0.2
     assert s.command(Mav.CMD_NAV_RETURN_TO_LAUNCH) == (Mav.RESULT_ACCEPTED, ["Returning to launch\t"])
@@ -377,7 +377,7 @@ def test_arming_only_on_the_ground():
 def test_px4_geofence_breach_holds():
     s, hover = _px4_in_offboard()
     s.c.fence = GeofenceBox(north_m=(-5.0, 5.0), east_m=(-5.0, 5.0), max_height_m=10.0)
-    go = LocalNedSetpoint(0b110111000111, (NAN,) * 3, (2.0, 0.0, 0.0), NAN, NAN)
+    go = SetPositionTargetLocal(0b110111000111, (NAN,) * 3, (2.0, 0.0, 0.0), NAN, NAN)
     s.run(5.0, streaming(s, 0.05, go), until=lambda x: x.c.mode != "OFFBOARD")
     assert s.c.mode == "AUTO.LOITER" and 5.0 < s.pos[0] < 5.1
     assert s.texts[-2:] == [(Mav.SEVERITY_CRITICAL, "Geofence: exceeding maximum distance to Home"),
@@ -482,7 +482,7 @@ def _ardu_nogps_flying(overrides=None):
     s.step()
     s.command(ARDU_MODE, 1.0, 20.0)
     s.command(*ARM)
-    climb = AttitudeSetpoint(0, LEVEL, (0.0, 0.0, 0.0), 0.75)
+    climb = SetAttitudeTarget(0, LEVEL, (0.0, 0.0, 0.0), 0.75)
     s.run(2.0, streaming(s, 0.05, climb))
     return s
 
@@ -490,21 +490,21 @@ def _ardu_nogps_flying(overrides=None):
 def test_ardupilot_guided_nogps_thrust_is_a_climb_rate_by_default():
     s = _ardu_nogps_flying()
     assert s.pos[2] < -1.0
-    hold = AttitudeSetpoint(0, (0.9962, 0.0872, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5)
+    hold = SetAttitudeTarget(0, (0.9962, 0.0872, 0.0, 0.0), (0.0, 0.0, 0.0), 0.5)
     target = s.step(hold)
     assert target == ClimbRateAttitudeTarget((0.9962, 0.0872, 0.0, 0.0), 0.0)       # 0.5 = hold altitude
-    assert s.step(AttitudeSetpoint(0, LEVEL, (0.0,) * 3, 1.0)).climb_rate_m_s == pytest.approx(2.5)  # PILOT_SPEED_UP
-    assert s.step(AttitudeSetpoint(0, LEVEL, (0.0,) * 3, 0.0)).climb_rate_m_s == pytest.approx(-1.5)
+    assert s.step(SetAttitudeTarget(0, LEVEL, (0.0,) * 3, 1.0)).climb_rate_m_s == pytest.approx(2.5)  # PILOT_SPEED_UP
+    assert s.step(SetAttitudeTarget(0, LEVEL, (0.0,) * 3, 0.0)).climb_rate_m_s == pytest.approx(-1.5)
 
 
 def test_ardupilot_guided_nogps_thrust_is_thrust_with_guid_options_bit_3():
     s = _ardu_nogps_flying({"GUID_OPTIONS": 8})
-    assert s.step(AttitudeSetpoint(0, LEVEL, (0.0,) * 3, 0.62)) == AttitudeTarget(LEVEL, 0.62)
+    assert s.step(SetAttitudeTarget(0, LEVEL, (0.0,) * 3, 0.62)) == AttitudeTarget(LEVEL, 0.62)
 
 
 def test_ardupilot_guid_timeout_levels_and_holds_height_in_mode_and_armed():
     s = _ardu_nogps_flying()
-    tilted = AttitudeSetpoint(0, (0.9962, 0.0872, 0.0, 0.0), (0.0, 0.0, 0.0), 0.7)
+    tilted = SetAttitudeTarget(0, (0.9962, 0.0872, 0.0, 0.0), (0.0, 0.0, 0.0), 0.7)
     s.step(tilted)
     t_last = s.t_us
     s.run(5.0, until=lambda x: isinstance(x.target, ClimbRateAttitudeTarget) and x.target.q_wxyz == LEVEL)
@@ -517,7 +517,7 @@ def test_ardupilot_attitude_setpoints_are_ignored_outside_guided():
     s = Sim("ardupilot")
     s.step()
     s.command(*ARM)                                                      # STABILIZE
-    target = s.step(AttitudeSetpoint(0, LEVEL, (0.0,) * 3, 0.9))
+    target = s.step(SetAttitudeTarget(0, LEVEL, (0.0,) * 3, 0.9))
     assert isinstance(target, PositionTarget)
 
 
@@ -528,7 +528,7 @@ def test_ardupilot_rtl_returns_loiters_and_lands():
     s.command(*ARM)
     s.command(Mav.CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 2.0)
     s.run(3.0)
-    go = LocalNedSetpoint(0b110111111000, (8.0, 6.0, -2.0), (NAN,) * 3, NAN, NAN)
+    go = SetPositionTargetLocal(0b110111111000, (8.0, 6.0, -2.0), (NAN,) * 3, NAN, NAN)
     s.run(6.0, streaming(s, 0.05, go))
     assert math.dist(s.pos[:2], (8.0, 6.0)) < 0.2
     s.command(Mav.CMD_NAV_RETURN_TO_LAUNCH)
@@ -545,7 +545,7 @@ def test_ardupilot_rtl_returns_loiters_and_lands():
 def test_ardupilot_geofence_breach_returns():
     s = _ardu_nogps_flying()
     s.c.fence = GeofenceBox(north_m=(-50.0, 50.0), east_m=(-50.0, 50.0), max_height_m=3.0)
-    climb = AttitudeSetpoint(0, LEVEL, (0.0, 0.0, 0.0), 0.9)
+    climb = SetAttitudeTarget(0, LEVEL, (0.0, 0.0, 0.0), 0.9)
     s.run(5.0, streaming(s, 0.05, climb), until=lambda x: x.c.mode != "GUIDED_NOGPS")
     assert s.c.mode == "RTL" and s.pos[2] == pytest.approx(-3.0, abs=0.05)
     assert (Mav.SEVERITY_CRITICAL, "Fence Breached") in s.texts

@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mavpeer import MavPeer, free_udp_port, start_plant, stop_process
 from sitl_plant import codec as mc
+from sitl_plant.commander import ATT_IGNORE_THRUST, POS_IGNORE_ACCELERATION, POS_IGNORE_YAW
 from sitl_plant.config import load_plant_config
 from sitl_plant.link import PlantLink
 from sitl_plant.logs import TlogWriter
@@ -103,11 +104,11 @@ def test_statustext_chunks_reassemble_to_the_text(n):
 
 def test_offboard_setpoints_set_mode_and_command_int_decode_from_pymavlink_bytes():
     codec, peer = mc.PlantCodec(CFG.mavlink), _peer()
-    mask = 0b111 | mc.ATTITUDE_TARGET_THROTTLE_IGNORE
+    mask = 0b111 | ATT_IGNORE_THRUST
     att = mavlink.MAVLink_set_attitude_target_message(1500, 1, 1, mask, [0.5, 0.5, 0.5, 0.5], 0.1, -0.2, 0.3, 0.625)
     pos = mavlink.MAVLink_set_position_target_local_ned_message(
         2500, 1, 1, mavlink.MAV_FRAME_LOCAL_NED,
-        mc.POSITION_TARGET_ACC_IGNORE | mc.POSITION_TARGET_YAW_IGNORE, 1.0, 2.0, -3.0, 0.5, -0.25, 0.125, 0.0, 0.0, 0.0,
+        POS_IGNORE_ACCELERATION | POS_IGNORE_YAW, 1.0, 2.0, -3.0, 0.5, -0.25, 0.125, 0.0, 0.0, 0.0,
         1.5, 0.75)
     mode = mavlink.MAVLink_set_mode_message(1, 209, (6 << 16))
     cint = mavlink.MAVLink_command_int_message(1, 1, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
