@@ -1,6 +1,6 @@
 """sitl-plant: the simulated vehicle as a MAVLink 2 UDP endpoint, and a Dryden wind sampler.
 
-    sitl-plant [--config plant.yaml] [--seed N] [--wind none|light|moderate|severe] [--coupling force|matched]
+    sitl-plant [--config plant.yaml] [--dialect generic|px4|ardupilot] [--seed N] [--wind none|light|moderate|severe] [--coupling force|matched]
                [--clock lockstep|realtime] [--mission NAME|FILE | --start-ned N,E,D [--start-yaw-deg Y]]
                [--duration-s T] [--listen-port P] [--controller-address HOST:PORT] [--gcs-address HOST:PORT|none]
                [--log-dir DIR] [--tlog-wall-clock] [--tlog-frames] [--give-up-after-wall-s S|never]
@@ -73,13 +73,18 @@ def run_parser() -> argparse.ArgumentParser:
                    help="turbulence preset (default: the config's wind)")
     p.add_argument("--coupling", choices=("force", "matched"),
                    help="how the wind enters the model (default: the config's)")
+    p.add_argument("--dialect", choices=("generic", "px4", "ardupilot"),
+                   help="the autopilot the plant behaves as: generic (native thrust/torque, lockstep or realtime) or "
+                        "a PX4 / ArduCopter vehicle (realtime from boot, on the ground, disarmed; docs/vehicle.md) "
+                        "(default: the config's mavlink.dialect, generic)")
     p.add_argument("--clock", choices=("lockstep", "realtime"),
                    help="lockstep or wall-clock paced (default: the config's clock.mode, lockstep)")
     p.add_argument("--mission", metavar="NAME|FILE",
                    help="start where this mission starts (packaged name or file) and run for its duration "
                         "(default: none, the start pose of --start-ned)")
     p.add_argument("--start-ned", type=_triple, default=None, metavar="N,E,D",
-                   help="start position, local NED metres (default 0,0,-2: 2 m above home)")
+                   help="start position, local NED metres (default 0,0,-2: 2 m above home; 0,0,0 on the ground "
+                        "for --dialect px4|ardupilot)")
     p.add_argument("--start-yaw-deg", type=_finite, default=None, metavar="Y", help="start heading (deg, NED; "
                                                                                    "default 0)")
     p.add_argument("--duration-s", type=_positive, metavar="T",
@@ -172,13 +177,20 @@ def build_config(args) -> tuple:
     if args.spin_wait_wall_s is not None:
         clock = replace(clock, spin_wait_wall_s=args.spin_wait_wall_s)
     mav = cfg.mavlink
+    if args.dialect is not None:
+        mav = replace(mav, dialect=args.dialect)
+    if mav.dialect != "generic":
+        if args.clock == "lockstep":
+            raise UsageError(f"--clock lockstep: the {mav.dialect} dialect runs in realtime from boot (a vehicle "
+                             f"waits for no controller); use --clock realtime or --dialect generic")
+        clock = replace(clock, mode="realtime")
     if args.listen_port is not None:
         mav = replace(mav, listen_port=args.listen_port)
     if args.controller_address is not None:
         mav = replace(mav, controller_address=args.controller_address)
     if args.gcs_address is not None:
         mav = replace(mav, gcs_address=args.gcs_address)
-    start = mission_start(args)
+    start = mission_start(args, on_ground=mav.dialect != "generic")
     if start.home is not None:
         mav = replace(mav, home_lat_deg=start.home[0], home_lon_deg=start.home[1], home_alt_m=start.home[2])
     cfg = replace(cfg, clock=clock, mavlink=mav)
@@ -213,12 +225,13 @@ class Start:
     home: tuple | None = None            # (lat, lon, alt AMSL) of a global mission file
 
 
-def mission_start(args) -> Start:
-    """The start pose, duration and home from --mission or --start-ned/--start-yaw-deg; UsageError if both."""
+def mission_start(args, on_ground: bool = False) -> Start:
+    """The start pose, duration and home from --mission or --start-ned/--start-yaw-deg (default: 2 m above
+    home, or `on_ground` at home); UsageError if both."""
     if args.mission is None:
         from vehicle_interface.frames import zup_from_ned
         from vehicle_interface.waypoints import FlightBox
-        ned = args.start_ned or Start.ned_m
+        ned = args.start_ned or ((0.0, 0.0, 0.0) if on_ground else Start.ned_m)
         problem = FlightBox().problem(zup_from_ned(ned))
         if problem is not None:
             raise UsageError(f"--start-ned {','.join(f'{v:g}' for v in ned)}: the start {problem}")

@@ -386,6 +386,20 @@ class PlantCodec(_VehicleWireEncoders):
             return _HB.pack(self._mav, hb.custom_mode, hb.type, hb.autopilot, hb.base_mode, state, hb.mavlink_version)
         return self._pack(hb)
 
+    def heartbeat_of(self, hb) -> bytes:
+        """HEARTBEAT with a dialect's fields (dialects.HeartbeatFields: type, autopilot, base_mode, custom_mode,
+        system_status)."""
+        return self._pack(mavlink.MAVLink_heartbeat_message(hb.type, hb.autopilot, hb.base_mode, hb.custom_mode,
+                                                            hb.system_status, 3))
+
+    def sys_status_bits(self, present: int, enabled: int, health: int, b: BatteryState | None) -> bytes:
+        """SYS_STATUS with a dialect's sensor bits (MAV_SYS_STATUS_SENSOR); the battery's fields when modelled."""
+        volt, cur, rem = (65535, -1, -1) if b is None else (
+            _scaled_int(b.voltage_v, 1000.0, 0, UINT16_UNKNOWN - 1),
+            _scaled_int(b.current_a, 100.0, -1, 32767) if b.current_a >= 0 else -1, int(b.remaining_pct))
+        return self._pack(mavlink.MAVLink_sys_status_message(present, enabled, health, 0, volt, cur, rem,
+                                                             0, 0, 0, 0, 0, 0))
+
     def attitude(self, f: TelemetryFields) -> bytes:
         if self._fast:
             return _ATT.pack(self._mav, (f.time_usec // 1000) & 0xFFFFFFFF, *f.euler_ned_rad, *f.omega_frd_rad_s)

@@ -243,6 +243,11 @@ class Commander:
     # -- telemetry state ------------------------------------------------------------------------------------
 
     @property
+    def landed(self) -> bool:
+        """The land detector's verdict (the ground model's landed flag held LAND_DETECT_S)."""
+        return self._landed
+
+    @property
     def landed_state(self) -> int:
         """MAV_LANDED_STATE for EXTENDED_SYS_STATE (PX4 mavlink EXTENDED_SYS_STATE stream; ArduCopter
         GCS_MAVLINK_Copter::landed_state)."""
@@ -700,6 +705,12 @@ class Commander:
         if mode in ("AUTO.MISSION", "AUTO") and self.mission is not None:
             target, events = self.mission.step(est, t_us)
             self._events.extend(events)
+            kind = type(target).__name__
+            if kind == "LandRequest":             # mission_protocol: NAV_LAND, the commander flies the descent
+                return self._land_target(est, dt_s)
+            if kind == "ReturnRequest":           # NAV_RETURN_TO_LAUNCH: RTL takes over
+                self._enter("AUTO.RTL" if self.px4 else "RTL", t_us)
+                return self._rtl_target(est, dt_s, t_us)
             if target is not None:
                 return target
         return self._hold_target(est)

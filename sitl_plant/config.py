@@ -17,7 +17,7 @@ from vehicle_interface.yamlconfig import (ConfigError, LatitudeDeg, ListenPort, 
                                          load_config, resolve_named_file)
 
 __all__ = ["ConfigError", "PlantConfig", "WindConfig", "ImuConfig", "MavlinkConfig", "ClockConfig",
-           "GroundConfig", "load_plant_config", "default_path"]
+           "GroundConfig", "FenceConfig", "BatterySection", "load_plant_config", "default_path"]
 
 
 @dataclass(frozen=True)
@@ -78,6 +78,8 @@ class MavlinkConfig:
     extended_sys_state_rate_hz: RateOrOffHz = 1.0   # PX4's normal-mode rate
     home_position_rate_hz: RateOrOffHz = 0.5        # PX4 streams it at 0.5 Hz; 0: on request only (ArduPilot)
     battery_status_rate_hz: RateOrOffHz = 1.0       # only when a battery is modelled
+    dialect: Literal["generic", "px4", "ardupilot"] = "generic"   # the autopilot the plant behaves as
+    gcs_system_ids: tuple[MavId, ...] = (255, 245)  # may command besides the controller (QGC/MAVProxy, MAVSDK)
 
 
 MAX_SPIN_WAIT_S = 0.05      # longest lockstep poll before sleeping: it also bounds how late a signal is seen
@@ -113,6 +115,39 @@ class GroundConfig:
 
 
 @dataclass(frozen=True)
+class FenceConfig:
+    """The commander's geofence box around home (sitl_plant.commander.GeofenceBox; the action is the dialect's
+    GF_ACTION / FENCE_ACTION parameter)."""
+    north_m: tuple[float, ...] = (-100.0, 100.0)
+    east_m: tuple[float, ...] = (-100.0, 100.0)
+    max_height_m: Positive = 50.0
+
+    def validate(self):
+        for name in ("north_m", "east_m"):
+            lo_hi = getattr(self, name)
+            if len(lo_hi) != 2 or not lo_hi[0] < lo_hi[1]:
+                raise ValueError(f"{name} needs two numbers [min, max] with min < max")
+
+
+@dataclass(frozen=True)
+class BatterySection:
+    """The optional battery model (sitl_plant.battery.BatteryConfig)."""
+    capacity_mah: Positive = 5000.0
+    cells: Positive = 4
+    full_cell_v: Positive = 4.2
+    empty_cell_v: Positive = 3.5
+    armed_current_a: NonNegative = 20.0
+    idle_current_a: NonNegative = 0.5
+    start_remaining_01: NonNegative = 1.0
+
+    def validate(self):
+        if not self.empty_cell_v < self.full_cell_v:
+            raise ValueError("empty_cell_v must be < full_cell_v")
+        if self.start_remaining_01 > 1.0:
+            raise ValueError("start_remaining_01 must be <= 1")
+
+
+@dataclass(frozen=True)
 class PlantConfig:
     vehicle: str                        # "default" (the packaged file) or a vehicle YAML, relative to this file
     fidelity: Literal["paper", "rigid_body"]   # paper: Eqs. (1)-(7); rigid_body: sitl_plant.rigid_body
@@ -125,6 +160,8 @@ class PlantConfig:
     mavlink: MavlinkConfig = MavlinkConfig()
     clock: ClockConfig = ClockConfig()
     ground: GroundConfig = GroundConfig()
+    fence: FenceConfig | None = None        # px4 / ardupilot dialects: null = no geofence
+    battery: BatterySection | None = None   # px4 / ardupilot dialects: null = no battery modelled
 
     def validate(self):
         ratio = self.physics_rate_hz / self.frame_rate_hz

@@ -19,7 +19,10 @@ from pymavlink.dialects.v20 import common as mavlink
 from vehicle_interface.transport import Transport, parse_address
 
 from . import codec as mc
+from . import mission_protocol as mp
+from .autopilot import Ack, Text
 from .config import PlantConfig
+from .parameters import ParamValue
 from .logs import TlogWriter
 
 
@@ -31,6 +34,7 @@ class PlantLink:
         mcfg = cfg.mavlink
         self.sysid = mcfg.system_id
         self.ctrl_sysid = mcfg.controller_system_id
+        self.commanders = frozenset((mcfg.controller_system_id, *mcfg.gcs_system_ids))   # who may command
         self.ctrl_addr = transport.resolve(parse_address(mcfg.controller_address))
         gcs = parse_address(mcfg.gcs_address)
         self.gcs_addr = transport.resolve(gcs) if gcs is not None else None
@@ -43,6 +47,7 @@ class PlantLink:
         self.ignored = {"wrong_system": 0, "wrong_group": 0, "wrong_target": 0, "stale_time": 0}
         self.malformed = 0
         self.commands = {}
+        self.denied = {}                # commands from a system that may not command, by sender system id
         self.received = {}              # offboard setpoints (SET_ATTITUDE_TARGET ...) and SET_MODE, by name
         self.relayed = {}               # the controller's messages forwarded to the GCS, by name
 
@@ -61,6 +66,7 @@ class PlantLink:
         t_us = self.tlog.now_us()
         out = ()
         frames = self.tlog_frames
+        autopilot = getattr(self.vehicle, "autopilot", None)
         for ev in events:
             if type(ev) is mc.Setpoint:
                 if frames:
@@ -69,25 +75,88 @@ class PlantLink:
                     out = out + (ev,)
                 continue
             self.tlog.write(ev.raw, t_us)
-            kind = type(ev)
-            if kind is mc.Command:
-                self._on_command(ev, addr)
-            elif kind is mc.ParamRequest:
-                self._on_param(ev, addr)
-            elif kind is mc.MissionRequest:
-                if ev.target_system in (0, self.sysid):
-                    self.reply(self.codec.mission_count(ev.sysid, ev.compid, ev.mission_type), addr)
-            elif kind in mc.RELAYED_RECORDS:
-                self._relay(ev)
-            elif kind in mc.SETPOINT_RECORDS or kind is mc.SetMode:
-                if ev.target_system not in (0, self.sysid):
-                    self.ignored["wrong_target"] += 1
+            if autopilot is not None and type(ev) in _AUTOPILOT_RECORDS:
+                if self._to_autopilot(autopilot, ev, addr):
                     continue
-                name = _NAMES[kind]
-                self.received[name] = self.received.get(name, 0) + 1
-                if kind is not mc.SetMode:
-                    out = out + (ev,)
+            out = out + self._handle(ev, addr)
         return out
+
+    def _handle(self, ev, addr) -> tuple:
+        """The link's own handling of one record (the generic dialect's, and what the autopilot leaves)."""
+        kind = type(ev)
+        if kind is mc.Command:
+            self._on_command(ev, addr)
+        elif kind is mc.ParamRequest:
+            self._on_param(ev, addr)
+        elif kind is mc.MissionRequest:
+            if ev.target_system in (0, self.sysid):
+                self.reply(self.codec.mission_count(ev.sysid, ev.compid, ev.mission_type), addr)
+        elif kind in mc.RELAYED_RECORDS:
+            self._relay(ev)
+        elif kind in mc.SETPOINT_RECORDS or kind is mc.SetMode:
+            if ev.target_system not in (0, self.sysid):
+                self.ignored["wrong_target"] += 1
+                return ()
+            name = _NAMES[kind]
+            self.received[name] = self.received.get(name, 0) + 1
+            if kind is not mc.SetMode:
+                return (ev,)
+        return ()
+
+    def _to_autopilot(self, autopilot, ev, addr) -> bool:
+        """The px4 / ardupilot dialects: the autopilot answers (True), or leaves the record to the link."""
+        if getattr(ev, "target_system", 0) not in (0, self.sysid):
+            self.ignored["wrong_target"] += 1
+            return True
+        if type(ev) in mc.SETPOINT_RECORDS or type(ev) is mc.SetMode:
+            name = _NAMES[type(ev)]
+            self.received[name] = self.received.get(name, 0) + 1
+            if ev.sysid not in self.commanders:
+                self.ignored["wrong_system"] += 1
+                return True
+        if type(ev) is mc.Command:
+            self.commands[str(ev.command)] = self.commands.get(str(ev.command), 0) + 1
+            if self._deny(ev, addr):
+                return True
+        out = autopilot.on_event(ev, self.vehicle.time_us)
+        if out is None:
+            if type(ev) is mc.Command:           # counted above: the link's own answers, not counted again
+                self.commands[str(ev.command)] -= 1
+            return False
+        self.send_out(out, addr)
+        return True
+
+    def _deny(self, ev, addr) -> bool:
+        """A command from a system that is neither the controller nor a GCS: DENIED, counted (True)."""
+        if ev.sysid in self.commanders:
+            return False
+        self.denied[str(ev.sysid)] = self.denied.get(str(ev.sysid), 0) + 1
+        self.reply(self.codec.command_ack(ev.command, mavlink.MAV_RESULT_DENIED, ev.sysid, ev.compid), addr)
+        return True
+
+    def send_out(self, out, addr=None):
+        """The autopilot's records as bytes: replies to `addr` (None: every destination), STATUSTEXT and mission
+        progress to every destination."""
+        codec = self.codec
+        for rec in out:
+            kind = type(rec)
+            if kind is Text:
+                for m in codec.statustexts(rec.text, rec.severity):
+                    self.broadcast(m)
+            elif kind is mp.MissionCurrent or kind is mp.MissionItemReached:
+                self.broadcast(mc.encode_mission(codec, rec))
+            else:
+                data = codec.command_ack(*rec) if kind is Ack else mc.encode_param_value(codec, rec) \
+                    if kind is ParamValue else mc.encode_mission(codec, rec)
+                if addr is None:
+                    self.broadcast(data)
+                else:
+                    self.reply(data, addr)
+
+    def broadcast(self, data: bytes):
+        for a in self.stream_dests:
+            self.transport.send(data, a)
+        self.tlog.write(data, self.tlog.now_us())
 
     def _relay(self, ev):
         """The controller's STATUSTEXT / MISSION_CURRENT / HEARTBEAT to the GCS, bytes unchanged."""
@@ -114,6 +183,8 @@ class PlantLink:
         if ev.target_system not in (0, self.sysid):
             return
         self.commands[str(ev.command)] = self.commands.get(str(ev.command), 0) + 1
+        if self._deny(ev, addr):
+            return
         codec = self.codec
         result = mavlink.MAV_RESULT_ACCEPTED
         extra = None
@@ -251,14 +322,13 @@ class PlantLink:
         ids = mavlink
         table = {}
         for msg_id, rate, enc in (
-                (ids.MAVLINK_MSG_ID_HEARTBEAT, m.heartbeat_rate_hz,
-                 lambda f: codec.heartbeat(vehicle.armed, vehicle.mav_state())),
+                (ids.MAVLINK_MSG_ID_HEARTBEAT, m.heartbeat_rate_hz, self._heartbeat),
                 (ids.MAVLINK_MSG_ID_ATTITUDE, m.attitude_rate_hz, codec.attitude),
                 (ids.MAVLINK_MSG_ID_ATTITUDE_QUATERNION, m.attitude_rate_hz, codec.attitude_quaternion),
                 (ids.MAVLINK_MSG_ID_LOCAL_POSITION_NED, m.position_rate_hz, codec.local_position_ned),
                 (ids.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, m.position_rate_hz, codec.global_position_int),
                 (ids.MAVLINK_MSG_ID_SYS_STATUS, m.sys_status_rate_hz,
-                 lambda f: codec.sys_status_battery(True, vehicle.battery())),
+                 self._sys_status),
                 (ids.MAVLINK_MSG_ID_GPS_RAW_INT, m.gps_rate_hz, codec.gps_raw_int),
                 (ids.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, m.extended_sys_state_rate_hz,
                  lambda f: codec.extended_sys_state(vehicle.landed_state())),
@@ -268,6 +338,15 @@ class PlantLink:
             period = max(1, int(round(1e6 / rate))) if rate > 0 else 0
             table[msg_id] = [period, 0, enc, msg_id, period]
         return table
+
+    def _heartbeat(self, _fields):
+        hb = self.vehicle.heartbeat_fields()          # a dialect's HEARTBEAT, or None: the generic one
+        v = self.vehicle
+        return self.codec.heartbeat(v.armed, v.mav_state()) if hb is None else self.codec.heartbeat_of(hb)
+
+    def _sys_status(self, _fields):
+        bits, b = self.vehicle.sys_status_bits(), self.vehicle.battery()
+        return self.codec.sys_status_battery(True, b) if bits is None else self.codec.sys_status_bits(*bits, b)
 
     def _battery_status(self, _fields):
         b = self.vehicle.battery()
@@ -328,6 +407,11 @@ class PlantLink:
 _NAMES = {mc.SetAttitudeTarget: "SET_ATTITUDE_TARGET", mc.SetPositionTargetLocal: "SET_POSITION_TARGET_LOCAL_NED",
           mc.SetMode: "SET_MODE", mc.StatusText: "STATUSTEXT", mc.MissionCurrent: "MISSION_CURRENT",
           mc.Heartbeat: "HEARTBEAT"}
+
+
+_AUTOPILOT_RECORDS = frozenset((mc.Command, mc.SetMode, mc.ParamRequest, mc.MissionRequest, *mc.SETPOINT_RECORDS,
+                                mp.MissionCount, mp.MissionRequestItem, mp.MissionItemMsg, mp.MissionAck,
+                                mp.MissionClearAll, mp.MissionSetCurrent))
 
 
 def _msg_id(param: float) -> int:

@@ -252,6 +252,13 @@ _PX4 = (
     ParamDef("BAT_LOW_THR", REAL32, 0.15, 0.12, 0.5),
     ParamDef("BAT_CRIT_THR", REAL32, 0.07, 0.05, 0.5),
     ParamDef("BAT_EMERGEN_THR", REAL32, 0.05, 0.03, 0.5),
+    # read by the commander (sitl_plant.commander.PX4_PARAMS; PX4 defaults, docs/vehicle.md)
+    ParamDef("COM_DISARM_PRFLT", REAL32, 10.0),
+    ParamDef("MPC_Z_V_AUTO_DN", REAL32, 1.5, 0.5, 4.0),
+    ParamDef("MPC_LAND_ALT1", REAL32, 10.0, 0.0, 122.0),
+    ParamDef("MPC_LAND_ALT2", REAL32, 5.0, 0.0, 122.0),
+    ParamDef("RTL_CONE_ANG", INT32, 45, 0, 90),
+    ParamDef("RTL_LAND_DELAY", REAL32, 0.0, -1.0, 300.0),
 )
 
 # ArduCopter defaults: ArduCopter 4.7.0-dev source (Parameters.cpp, AP_Motors, AC_WPNav, AC_Fence,
@@ -284,6 +291,12 @@ _ARDUCOPTER = (
     ParamDef("BATT_CRT_VOLT", REAL32, 0.0, 0.0, 100.0),
     ParamDef("BATT_FS_LOW_ACT", INT8, 0, 0, 7),
     ParamDef("BATT_FS_CRT_ACT", INT8, 0, 0, 7),
+    # read by the commander (sitl_plant.commander.ARDUPILOT_PARAMS; ArduCopter defaults, docs/vehicle.md)
+    ParamDef("DISARM_DELAY", INT16, 10, 0, 127),              # s
+    ParamDef("PILOT_SPEED_UP", INT16, 250, 50, 500),          # cm/s
+    ParamDef("LAND_ALT_LOW", INT16, 1000, 100, 10000),        # cm
+    ParamDef("RTL_LOIT_TIME", INT32, 5000, 0, 60000),         # ms
+    ParamDef("BATT_LOW_TIMER", INT8, 10, 0, 120),             # s
 )
 
 

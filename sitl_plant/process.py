@@ -22,8 +22,13 @@ from pymavlink.dialects.v20 import common as mavlink
 from vehicle_interface.actuators import ActuatorSetpoint
 from vehicle_interface.transport import Transport
 
+from vehicle_interface.frames import flu_from_frd
+
 from . import codec as mc
+from .autopilot import Autopilot
+from .battery import Battery, BatteryConfig
 from .clock import HELD, PlantClock
+from .commander import GeofenceBox
 from .config import PlantConfig
 from .dynamics import VehicleParams, hover_state
 from .groundtruth import groundtruth_row
@@ -83,6 +88,7 @@ class PlantProcess:
         self.tlog = TlogWriter(self.log_dir / TLOG_FILE,
                                wall_us if opts.tlog_wall_clock else sim_stamp_us(self.plant, wall_us()))
         self.summary_path = self.log_dir / "summary.json"
+        self.autopilot = self._make_autopilot()
         self.link = PlantLink(cfg, transport, self.codec, self.tlog, self, tlog_frames=opts.tlog_frames)
         self.clock = PlantClock(cfg.clock, self.link, self.plant, vehicle, self.frame_us, self._say,
                                 lambda: self._stop_signal is not None, self.set_armed,
@@ -92,26 +98,85 @@ class PlantProcess:
         self.step_wall_s = 0.0
         self.exit_reason = "running"
 
+    def _make_autopilot(self):
+        """The px4 / ardupilot dialects' Autopilot (None: generic), its SIM_* parameters applied to the plant and
+        AUTOPILOT_VERSION's capabilities set."""
+        cfg = self.cfg
+        if cfg.mavlink.dialect == "generic":
+            return None
+        fence = None if cfg.fence is None else GeofenceBox(tuple(cfg.fence.north_m), tuple(cfg.fence.east_m),
+                                                           cfg.fence.max_height_m)
+        b = cfg.battery
+        battery = None if b is None else Battery(BatteryConfig(b.capacity_mah, int(b.cells), b.full_cell_v,
+                                                               b.empty_cell_v, b.armed_current_a, b.idle_current_a,
+                                                               b.start_remaining_01))
+        ap = Autopilot(cfg.mavlink.dialect, cfg, self.vehicle, fence, battery)
+        ap.params.add_listener(self._on_sim_param)
+        self.codec.capabilities = (mc.GENERIC_CAPABILITIES | mc.OFFBOARD_CAPABILITIES
+                                   | mc.PARAM_ENCODING_CAPABILITY[ap.params.encoding])
+        self.plant.armed = False
+        return ap
+
+    def _on_sim_param(self, name, _old, _new):
+        """SIM_* set over the parameter protocol: the plant's wind and IMU noise change now."""
+        get = self.autopilot.params.get
+        if name in ("SIM_WIND_SPD", "SIM_WIND_DIR", "SIM_WIND_TURB"):
+            from .parameters import TURBULENCE_LEVELS
+            self.plant.set_wind(get("SIM_WIND_SPD"), get("SIM_WIND_DIR"),
+                                TURBULENCE_LEVELS[int(get("SIM_WIND_TURB"))] if name == "SIM_WIND_TURB" else None)
+        elif name in ("SIM_ACC_NOISE", "SIM_GYR_NOISE"):
+            self.plant.set_imu_noise(get("SIM_ACC_NOISE"), get("SIM_GYR_NOISE"))
+
     # -- what the link reports and acts on -------------------------------------------------------------------------
 
     @property
+    def time_us(self) -> int:
+        return self.plant.time_us
+
+    @property
     def armed(self) -> bool:
-        return self.plant.armed
+        return self.plant.armed if self.autopilot is None else self.autopilot.commander.armed
+
+    def heartbeat_fields(self):
+        """The dialect's HEARTBEAT fields (dialects.HeartbeatFields), None for the generic one."""
+        return None if self.autopilot is None else self.autopilot.commander.heartbeat()
+
+    # PX4 SYS_STATUS as measured on PX4 SIH (docs/vehicle.md): present, enabled, health; PREARM_CHECK in health
+    # only while the pre-arm checks pass (MAVSDK's health.is_armable)
+    PX4_SENSORS_PRESENT, PX4_SENSORS_ENABLED, PX4_SENSORS_HEALTH = 0x200402F, 0x201402F, 0x0320C83F
+    PREARM_CHECK = 0x10000000
+
+    def sys_status_bits(self):
+        """(present, enabled, health) of SYS_STATUS for the px4 dialect, None otherwise (the generic bits)."""
+        ap = self.autopilot
+        if ap is None or ap.name != "px4":
+            return None
+        c = ap.commander
+        armable = c.armed or c.arming_failure(self.plant.time_us) is None
+        return (self.PX4_SENSORS_PRESENT, self.PX4_SENSORS_ENABLED,
+                self.PX4_SENSORS_HEALTH | (self.PREARM_CHECK if armable else 0))
 
     def mav_state(self) -> int:
+        if self.autopilot is not None:
+            return self.autopilot.commander.system_status
         if self.clock.failsafe_active and self.plant.armed:
             return mavlink.MAV_STATE_CRITICAL
         return mavlink.MAV_STATE_ACTIVE if self.plant.armed else mavlink.MAV_STATE_STANDBY
 
     def landed_state(self) -> int:
         """EXTENDED_SYS_STATE's MAV_LANDED_STATE: IN_AIR when armed and off the ground, else ON_GROUND."""
+        if self.autopilot is not None:
+            return self.autopilot.commander.landed_state
         if self.plant.armed and not self.plant.landed:
             return mavlink.MAV_LANDED_STATE_IN_AIR
         return mavlink.MAV_LANDED_STATE_ON_GROUND
 
     def battery(self):
-        """The modelled battery (codec.BatteryState) or None: no battery is modelled yet."""
-        return None
+        """The modelled battery (codec.BatteryState) or None: not modelled (config `battery: null`)."""
+        b = None if self.autopilot is None else self.autopilot.commander.battery
+        if b is None:
+            return None
+        return mc.BatteryState(b.voltage_v, b.current_a, int(round(100 * b.remaining_01)), b.consumed_mah)
 
     def set_armed(self, armed: bool):
         plant = self.plant
@@ -133,7 +198,10 @@ class PlantProcess:
         self.write_status()
         code = EXIT_OK
         try:
-            code = self._run_lockstep() if self.cfg.clock.mode == "lockstep" else self._run_realtime()
+            if self.autopilot is not None:
+                code = self._run_vehicle()
+            else:
+                code = self._run_lockstep() if self.cfg.clock.mode == "lockstep" else self._run_realtime()
         except BaseException as exc:
             self.exit_reason = f"error: {type(exc).__name__}: {exc}"
             raise
@@ -230,6 +298,46 @@ class PlantProcess:
             clock.count_missed(k - 1)
         return self._end(stopped)
 
+    def _run_vehicle(self) -> int:
+        """px4 / ardupilot: realtime from boot, no handshake. Per frame at the frame rate in wall time: serve the
+        link (commands, modes, setpoints, parameters, missions -> the autopilot), sense, send the frame and the
+        streams due, the autopilot's target through its inner loops -> thrust and torques, row, step."""
+        plant, codec, link, clock, ap, n = self.plant, self.codec, self.link, self.clock, self.autopilot, self.n_frames
+        period = 1.0 / self.cfg.frame_rate_hz
+        dt_s = self.frame_us * 1e-6
+        mono, perf = time.monotonic, time.perf_counter
+        clock.booting = False
+        clock.on_target = lambda sp: None           # the autopilot took the setpoints in the link
+        t0 = mono()
+        k = 0
+        status_every = next_status = self.status_every_frames
+        while self._stop_signal is None and (n is None or k < n):
+            deadline = t0 + k * period
+            clock.serve_until(deadline)
+            if self._stop_signal is not None:
+                break
+            now = mono()
+            if now - deadline > 10 * period:                     # suspended or far behind: re-anchor, no burst
+                clock.clock_slips += 1
+                t0 = now - k * period
+            fields = fields_from_sensors(plant.sensors())
+            link.send_frame(codec.encode_frame(fields), fields)
+            t = perf()
+            (thrust_n, torque_frd_nm), out = ap.actuate(fields, plant.time_us, plant.landed, dt_s)
+            plant.armed = ap.commander.armed
+            plant.apply_physical((thrust_n, *flu_from_frd(torque_frd_nm)))
+            if out:
+                link.send_out(out)
+            self.gt.write(groundtruth_row(plant))
+            plant.step_frame()
+            self.step_wall_s += perf() - t
+            k += 1
+            if k >= next_status:
+                next_status += status_every
+                self.write_status()
+        self.frames = k
+        return self._end(self._stop_signal is not None)
+
     def _end(self, stopped: bool) -> int:
         """Exit reason and code; the final frame (at t_N, so the controller sees the end) after a full run;
         the final ground-truth row."""
@@ -295,6 +403,9 @@ class PlantProcess:
             "armed_at_exit": self.plant.armed,
             "landed_at_exit": self.plant.landed,
             "touchdowns": [td.as_dict() for td in self.plant.touchdowns],   # sitl_plant.ground.Touchdown
+            "dialect": cfg.mavlink.dialect,
+            **self._autopilot_summary(),
+            "commands_denied_by_system": dict(link.denied),
             "commands": link.commands,
             "received": dict(link.received),
             "relayed_to_gcs": dict(link.relayed),
@@ -314,6 +425,14 @@ class PlantProcess:
                     "mission": self.opts.mission,
                     "setpoint_timeout_sim_s": cfg.clock.setpoint_timeout_sim_s},
         }
+
+    def _autopilot_summary(self) -> dict:
+        ap = self.autopilot
+        if ap is None:
+            return {}
+        return {"modes": [{"mode": m, "t_s": t} for m, t in ap.modes],
+                "arming": [{"armed": a, "t_s": t} for a, t in ap.arming],
+                "commands_by_result": dict(ap.command_results)}
 
     def _close(self, code: int):
         self.gt.close()

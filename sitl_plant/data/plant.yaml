@@ -44,6 +44,8 @@ mavlink:
   extended_sys_state_rate_hz: 1.0   # landed state, as PX4 streams it
   home_position_rate_hz: 0.5        # PX4's rate; 0: on request only (ArduPilot's way)
   battery_status_rate_hz: 1.0       # only when a battery is modelled
+  dialect: generic                  # generic (the paper's native thrust/torque, today's), px4 or ardupilot
+  gcs_system_ids: [255, 245]        # may command besides the controller: QGC/MAVProxy 255, MAVSDK 245
   # every stream's rate (Hz, in simulated time; in wall time before the controller's first answer); 0
   # disables it; MAV_CMD_SET_MESSAGE_INTERVAL changes them at run time (docs/protocol.md)
 clock:
@@ -55,3 +57,11 @@ clock:
   # Worth it only when the controller has a CPU of its own (a sleeping CPU takes ~0.1 ms to wake on a VM);
   # never on one shared CPU. sitl-mission fly sets it itself (README: "How a lockstep pair waits").
   spin_wait_wall_s: 0.0
+# px4 / ardupilot dialects only (the generic dialect never reads them):
+# fence: a box around home, breached -> the dialect's GF_ACTION / FENCE_ACTION; null: no fence (both firmwares
+#   ship with the fence off). Example: {north_m: [-100, 100], east_m: [-100, 100], max_height_m: 50}
+fence: null
+# battery: a constant-current battery (sitl_plant.battery); null: not modelled (no BATTERY_STATUS, no battery
+#   failsafe), because the paper's experiments have no battery. Example: {capacity_mah: 5000, cells: 4,
+#   full_cell_v: 4.2, empty_cell_v: 3.5, armed_current_a: 20, idle_current_a: 0.5, start_remaining_01: 1.0}
+battery: null
