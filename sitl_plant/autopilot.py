@@ -14,7 +14,7 @@ Counters for summary.json: `modes` [(mode, t_s)], `arming` [(armed, t_s)], `comm
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 from vehicle_interface.geo import FlatEarth
@@ -52,7 +52,11 @@ def params_for(dialect: str, cfg) -> tuple:
     """The dialect's parameter definitions: its table, the SIM_* of the plant config, the inner-loop gains."""
     sim = pm.sim_params_from(cfg)
     table = pm.px4_params if dialect == "px4" else pm.ardupilot_params
-    return table(sim, default_params(dialect))
+    base = {d.name: d for d in table(sim)}
+    # a gain the table also defines keeps the table's type and limits, with the inner loops' default value
+    extra = [replace(base[k], default=v) if k in base else pm.ParamDef(k, pm.REAL32, float(v))
+             for k, v in default_params(dialect).items()]
+    return table(sim, extra)
 
 
 class MissionPlan:

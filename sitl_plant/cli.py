@@ -177,13 +177,7 @@ def build_config(args) -> tuple:
     if args.spin_wait_wall_s is not None:
         clock = replace(clock, spin_wait_wall_s=args.spin_wait_wall_s)
     mav = cfg.mavlink
-    if args.dialect is not None:
-        mav = replace(mav, dialect=args.dialect)
-    if mav.dialect != "generic":
-        if args.clock == "lockstep":
-            raise UsageError(f"--clock lockstep: the {mav.dialect} dialect runs in realtime from boot (a vehicle "
-                             f"waits for no controller); use --clock realtime or --dialect generic")
-        clock = replace(clock, mode="realtime")
+    mav, clock = _apply_dialect(args, mav, clock)
     if args.listen_port is not None:
         mav = replace(mav, listen_port=args.listen_port)
     if args.controller_address is not None:
@@ -202,6 +196,18 @@ def build_config(args) -> tuple:
                          f"{clock.resend_after_wall_s!r} in {source})") from None
     _check_addresses(cfg.mavlink, args)
     return cfg, load_vehicle(cfg.vehicle), start
+
+
+def _apply_dialect(args, mav, clock) -> tuple:
+    """(mavlink, clock) with --dialect applied: px4 / ardupilot run in realtime (UsageError for --clock lockstep)."""
+    if args.dialect is not None:
+        mav = replace(mav, dialect=args.dialect)
+    if mav.dialect != "generic":
+        if args.clock == "lockstep":
+            raise UsageError(f"--clock lockstep: the {mav.dialect} dialect runs in realtime from boot (a vehicle "
+                             f"waits for no controller); use --clock realtime or --dialect generic")
+        clock = replace(clock, mode="realtime")
+    return mav, clock
 
 
 def _check_addresses(mav, args) -> None:

@@ -707,6 +707,8 @@ class Commander:
             self._events.extend(events)
             kind = type(target).__name__
             if kind == "LandRequest":             # mission_protocol: NAV_LAND, the commander flies the descent
+                if self._hold is None and target.pos_ne_m is not None:      # at the item's position
+                    self._hold = PositionTarget((*target.pos_ne_m, est.pos_ned_m[2]), _yaw(est.q_wxyz))
                 return self._land_target(est, dt_s)
             if kind == "ReturnRequest":           # NAV_RETURN_TO_LAUNCH: RTL takes over
                 self._enter("AUTO.RTL" if self.px4 else "RTL", t_us)

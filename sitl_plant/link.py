@@ -8,7 +8,10 @@ controller's STATUSTEXT / MISSION_CURRENT / HEARTBEAT to the GCS, and sends a fr
 datagram with the streams due at its simulated time (the GCS gets the streams); before the controller's first
 answer `boot_streams` sends the streams of the initial state in wall time. `vehicle` gives the link what it
 reports and acts on: `armed`, `mav_state()`, `set_armed(bool)`, `landed_state()` (a MAV_LANDED_STATE),
-`battery()` (a codec.BatteryState or None). Protocol: docs/protocol.md.
+`battery()` (a codec.BatteryState or None), `heartbeat_fields()` and `sys_status_bits()` (a dialect's, None:
+the generic ones), `time_us` and `autopilot` (px4/ardupilot: sitl_plant.autopilot.Autopilot, which answers commands from
+the controller and `mavlink.gcs_system_ids`, SET_MODE, setpoints, PARAM_* and MISSION_*; others are DENIED). Protocol:
+docs/protocol.md.
 """
 from __future__ import annotations
 

@@ -159,6 +159,12 @@ class Vehicle:
     def battery(self):
         return None
 
+    def heartbeat_fields(self):
+        return None                     # the generic dialect's HEARTBEAT
+
+    def sys_status_bits(self):
+        return None
+
 
 def _net():
     """plant, controller and GCS endpoints on one in-memory network."""
