@@ -2,7 +2,7 @@
 
     sitl-plant [--config plant.yaml] [--seed N] [--wind none|light|moderate|severe] [--coupling force|matched]
                [--clock lockstep|realtime] [--mission NAME|FILE | --start-ned N,E,D [--start-yaw-deg Y]]
-               [--duration-s T] [--listen-port P] [--controller-address HOST:PORT] [--gcs-address HOST:PORT|none]
+               [--duration-s T] [--listen-port P] [--listen-host HOST] [--controller-address HOST:PORT] [--gcs-address HOST:PORT|none]
                [--log-dir DIR] [--tlog-wall-clock] [--tlog-frames] [--give-up-after-wall-s S|never]
     sitl-plant wind --altitude-m H --w20-kt W --airspeed-m-s V --dt S --seconds T --seed N --out FILE.csv
 
@@ -87,6 +87,9 @@ def run_parser() -> argparse.ArgumentParser:
                         "run until SIGINT/SIGTERM)")
     p.add_argument("--listen-port", type=_port, metavar="P",
                    help="the plant's UDP port (default: the config's mavlink.listen_port, 14560)")
+    p.add_argument("--listen-host", metavar="HOST",
+                   help="the interface to bind (0.0.0.0: every interface, reachable from other hosts; default: the "
+                        "config's mavlink.listen_host, 127.0.0.1)")
     p.add_argument("--controller-address", metavar="HOST:PORT",
                    help="where telemetry frames go (default: the config's mavlink.controller_address)")
     p.add_argument("--gcs-address", metavar="HOST:PORT|none",
@@ -174,6 +177,8 @@ def build_config(args) -> tuple:
     mav = cfg.mavlink
     if args.listen_port is not None:
         mav = replace(mav, listen_port=args.listen_port)
+    if args.listen_host is not None:
+        mav = replace(mav, listen_host=args.listen_host)
     if args.controller_address is not None:
         mav = replace(mav, controller_address=args.controller_address)
     if args.gcs_address is not None:
@@ -196,8 +201,9 @@ def _check_addresses(mav, args) -> None:
     """UsageError naming the flag, or the file and the key, of an unusable controller or GCS address."""
     from vehicle_interface.transport import parse_address
     source = args.config or "the packaged plant.yaml"
-    for key, flag in (("controller_address", "--controller-address"), ("gcs_address", "--gcs-address")):
-        where = flag if getattr(args, key) is not None else f"{source}: mavlink.{key}"
+    for key, flag in (("controller_address", "--controller-address"), ("gcs_address", "--gcs-address"),
+                      ("controller_source_address", None)):
+        where = flag if flag is not None and getattr(args, key) is not None else f"{source}: mavlink.{key}"
         try:
             if parse_address(getattr(mav, key)) is None and key == "controller_address":
                 raise ValueError("the controller address cannot be 'none'")
@@ -257,7 +263,7 @@ def run_main(argv) -> int:
     from .process import PlantProcess, RunOptions, lockstep_spin_wait_s
     from vehicle_interface.transport import TransportError, UdpTransport
     try:
-        transport = UdpTransport(cfg.mavlink.listen_port, "0.0.0.0", spin_wait_s=lockstep_spin_wait_s(cfg.clock))
+        transport = UdpTransport(cfg.mavlink.listen_port, cfg.mavlink.listen_host, spin_wait_s=lockstep_spin_wait_s(cfg.clock))
     except TransportError as exc:
         print(f"sitl-plant: {exc}", file=sys.stderr)
         return EXIT_USAGE

@@ -4,8 +4,11 @@ Lockstep: `await_answer(time_usec, frame)` waits for the setpoint stamped time_u
 the link streams the initial state to the GCS in wall time, `boot_streams`), re-sends the frame after
 resend_after_wall_s, gives up after give_up_after_wall_s (None; inf: never), and returns its controls or HELD (non-finite:
 keep the previous setpoint). Realtime: `serve_until(deadline)` serves the link until a wall-clock deadline,
-recording latencies and the latest valid setpoint; `realtime_inputs(timeout_us)` applies it, or flies the
-failsafe after timeout_us of simulated silence. Counters feed summary.json.
+recording latencies and the latest valid setpoint (one stamped more than max_setpoint_age_sim_s before the
+simulated time is stale: counted, not applied); `realtime_inputs(timeout_us)` applies it, or after
+hold_after_sim_s without a fresh one flies the level-and-hold-altitude hold, after timeout_us of simulated
+silence the level-and-descend failsafe, and returns to the controller's setpoints when fresh ones arrive.
+Counters feed summary.json.
 """
 from __future__ import annotations
 
@@ -15,10 +18,11 @@ import time
 from vehicle_interface.actuators import ActuatorSetpoint
 
 from . import codec as mc
-from .failsafe import FailsafeGains, failsafe_inputs
+from .failsafe import FailsafeGains, failsafe_inputs, hold_inputs
 
 HELD = object()           # lockstep: the frame's answer was rejected, keep the previous setpoint
 RING = 256                # realtime: frames remembered for latency matching
+HOLD_NOTICES = 5          # realtime: the first holds are said on stderr, all are counted in summary.json
 
 
 def _ignore_target(_record):
@@ -48,7 +52,11 @@ class PlantClock:
         self.failsafe_active = False
         self._failsafe_since_s = 0.0
         self.failsafe = {"entries": 0, "first_entry_t_s": None, "frames": 0, "touchdown_disarm_t_s": None,
-                         "touchdown_crash": None}
+                         "touchdown_crash": None, "hold_entries": 0, "first_hold_t_s": None, "hold_frames": 0}
+        self.holding = False
+        self._hold_z_m = 0.0
+        self.max_age_us = int(round(clock_cfg.max_setpoint_age_sim_s * 1e6))
+        self.hold_after_us = int(round(clock_cfg.hold_after_sim_s * 1e6))
         self._fs_gains = FailsafeGains()
         self.ring_t = [-1] * RING
         self.ring_sent = [0.0] * RING
@@ -171,6 +179,9 @@ class PlantClock:
         if not mc.controls_finite(sp.controls):
             self.rejected_nonfinite += 1
             return
+        if self.plant.time_us - sp.time_usec > self.max_age_us:
+            self.link.ignored["stale"] += 1
+            return
         self.accepted += 1
         self.latest = sp.controls
         self.latest_dirty = True
@@ -189,12 +200,30 @@ class PlantClock:
         else:
             self._say(f"failsafe: on the ground at t={plant.time_s:.3f} s: disarmed")
 
+    def _hold(self, silent_us: int):
+        """No fresh setpoint for hold_after_sim_s: level, hold the altitude of the hold's start, hover thrust."""
+        plant, fs = self.plant, self.failsafe
+        if not self.holding:
+            self.holding = True
+            self._hold_z_m = plant.state[2]
+            fs["hold_entries"] += 1
+            if fs["first_hold_t_s"] is None:
+                fs["first_hold_t_s"] = plant.time_s
+            if fs["hold_entries"] <= HOLD_NOTICES:
+                self._say(f"hold at t={plant.time_s:.3f} s: no fresh setpoint for {silent_us * 1e-6:.3f} s of "
+                          f"simulated time: level-and-hold-altitude (failsafe descent after "
+                          f"{self.cfg.setpoint_timeout_sim_s:g} s)")
+        fs["hold_frames"] += 1
+        if plant.armed and not plant.landed:
+            plant.apply_physical(hold_inputs(plant.state, self.vehicle_params, self._hold_z_m, self._fs_gains))
+        self.latest_dirty = True
+
     def realtime_inputs(self, timeout_us: int):
         plant = self.plant
         silent_us = plant.time_us - self.last_valid_sim_us
         if silent_us > timeout_us:
             if not self.failsafe_active:
-                self.failsafe_active = True
+                self.failsafe_active, self.holding = True, False
                 self._failsafe_since_s = plant.time_s
                 self.failsafe["entries"] += 1
                 if self.failsafe["first_entry_t_s"] is None:
@@ -210,9 +239,13 @@ class PlantClock:
                     plant.apply_physical(failsafe_inputs(plant.state, self.vehicle_params, self._fs_gains))
             self.latest_dirty = True                   # the controller's setpoint must be re-applied on return
             return
-        if self.failsafe_active:
-            self.failsafe_active = False
-            self._say(f"setpoints resumed at t={plant.time_s:.3f} s: leaving failsafe")
+        if silent_us > self.hold_after_us:
+            self._hold(silent_us)
+            return
+        if self.failsafe_active or self.holding:
+            self._say(f"setpoints resumed at t={plant.time_s:.3f} s: leaving "
+                      f"{'failsafe' if self.failsafe_active else 'hold'}")
+            self.failsafe_active = self.holding = False
         if self.latest_dirty and self.latest is not None:
             plant.apply_setpoint(ActuatorSetpoint.from_controls(self.latest))
             self.latest_dirty = False

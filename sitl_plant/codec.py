@@ -52,6 +52,11 @@ _ACT = FastMessage(mavlink.MAVLink_set_actuator_control_target_message,
                    ("time_usec", "controls", "group_mlx", "target_system", "target_component"))
 
 
+def is_mavlink2(raw: bytes) -> bool:
+    """The message bytes `raw` are a MAVLink 2 frame (start marker 0xFD; MAVLink 1's is 0xFE)."""
+    return raw[:1] == b"\xfd"
+
+
 # ---------------------------------------------------------------------------------------------------------------
 # Decoded events. `raw` is the message's bytes as received (for the telemetry log).
 # ---------------------------------------------------------------------------------------------------------------

@@ -12,12 +12,13 @@ from typing import Literal
 
 from vehicle_interface.geo import DEFAULT_HOME
 from vehicle_interface.vehicle import packaged_vehicle_path
+from vehicle_interface.waypoints import FlightBox
 from vehicle_interface.yamlconfig import (ConfigError, LatitudeDeg, ListenPort, LongitudeDeg, MavId, NonNegative,
                                          NonNegativeVec3, Positive, PositiveVec3, RateHz, RateOrOffHz, Seed, Vec3,
                                          load_config, resolve_named_file)
 
 __all__ = ["ConfigError", "PlantConfig", "WindConfig", "ImuConfig", "MavlinkConfig", "ClockConfig",
-           "GroundConfig", "load_plant_config", "default_path"]
+           "GroundConfig", "CrashConfig", "load_plant_config", "default_path"]
 
 
 @dataclass(frozen=True)
@@ -64,6 +65,9 @@ class MavlinkConfig:
     system_id: MavId = 1
     component_id: MavId = 1
     controller_system_id: MavId = 2   # setpoints are accepted from this system id only
+    controller_component_id: MavId = 191   # ... and this component id (offboard-ctrl's MAV_COMP_ID_ONBOARD_COMPUTER)
+    controller_source_address: str = "none"   # HOST:PORT setpoints must come from; none: the first valid sender's
+    listen_host: str = "127.0.0.1"      # the interface the plant binds; 0.0.0.0 (every interface) only on purpose
     listen_port: ListenPort = 14560     # the plant's own UDP port (setpoints and commands arrive here)
     controller_address: str = "127.0.0.1:14540"
     gcs_address: str = "127.0.0.1:14550"
@@ -90,9 +94,12 @@ class ClockConfig:
     give_up_after_wall_s: float = 10.0  # lockstep: exit non-zero after this long without an answer
     setpoint_timeout_sim_s: float = 1.0  # realtime: failsafe after this long without a setpoint (COM_OF_LOSS_T)
     spin_wait_wall_s: float = 0.0       # lockstep: poll for the answer this long before sleeping (0: sleep at once)
+    max_setpoint_age_sim_s: float = 0.006   # realtime: an older setpoint (time_usec vs sim time) is stale, not applied
+    hold_after_sim_s: float = 0.006     # realtime: level-and-hold-altitude after this long without a fresh setpoint
 
     def validate(self):
-        for name in ("resend_after_wall_s", "give_up_after_wall_s", "setpoint_timeout_sim_s"):
+        for name in ("resend_after_wall_s", "give_up_after_wall_s", "setpoint_timeout_sim_s",
+                     "max_setpoint_age_sim_s", "hold_after_sim_s"):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name} must be > 0")
         if not 0 <= self.spin_wait_wall_s <= min(MAX_SPIN_WAIT_S, self.resend_after_wall_s):
@@ -113,6 +120,17 @@ class GroundConfig:
 
 
 @dataclass(frozen=True)
+class CrashConfig:
+    """Crash limits of the end state `crashed` (sitl_plant.crash; the reasons: docs/ground.md)."""
+    max_tilt_deg: float = 60.0          # tilt above this ends the run crashed (PX4 FD_FAIL_R / FD_FAIL_P)
+    box: FlightBox = FlightBox()        # leaving it ends the run crashed: a slide or a fly-away, never a mission
+
+    def validate(self):
+        if not 0 < self.max_tilt_deg <= 180:
+            raise ValueError("max_tilt_deg must be in (0, 180]")
+
+
+@dataclass(frozen=True)
 class PlantConfig:
     vehicle: str                        # "default" (the packaged file) or a vehicle YAML, relative to this file
     fidelity: Literal["paper", "rigid_body"]   # paper: Eqs. (1)-(7); rigid_body: sitl_plant.rigid_body
@@ -125,6 +143,7 @@ class PlantConfig:
     mavlink: MavlinkConfig = MavlinkConfig()
     clock: ClockConfig = ClockConfig()
     ground: GroundConfig = GroundConfig()
+    crash: CrashConfig = CrashConfig()
 
     def validate(self):
         ratio = self.physics_rate_hz / self.frame_rate_hz

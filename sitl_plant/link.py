@@ -31,6 +31,9 @@ class PlantLink:
         mcfg = cfg.mavlink
         self.sysid = mcfg.system_id
         self.ctrl_sysid = mcfg.controller_system_id
+        self.ctrl_compid = mcfg.controller_component_id
+        src = parse_address(mcfg.controller_source_address)
+        self.ctrl_source = transport.resolve(src) if src is not None else None   # None: pin the first valid sender
         self.ctrl_addr = transport.resolve(parse_address(mcfg.controller_address))
         gcs = parse_address(mcfg.gcs_address)
         self.gcs_addr = transport.resolve(gcs) if gcs is not None else None
@@ -40,7 +43,8 @@ class PlantLink:
         self._last_fields = None
         self._boot_next = None          # wall time each stream is next due while booting (msg id -> s)
         self._enable_streams(0)
-        self.ignored = {"wrong_system": 0, "wrong_group": 0, "wrong_target": 0, "stale_time": 0}
+        self.ignored = {"wrong_system": 0, "wrong_component": 0, "wrong_address": 0, "mavlink1": 0,
+                        "wrong_group": 0, "wrong_target": 0, "stale_time": 0, "stale": 0}
         self.malformed = 0
         self.commands = {}
         self.received = {}              # offboard setpoints (SET_ATTITUDE_TARGET ...) and SET_MODE, by name
@@ -65,7 +69,7 @@ class PlantLink:
             if type(ev) is mc.Setpoint:
                 if frames:
                     self.tlog.write(ev.raw, t_us)
-                if self._from_controller(ev):
+                if self._from_controller(ev, addr):
                     out = out + (ev,)
                 continue
             self.tlog.write(ev.raw, t_us)
@@ -98,15 +102,26 @@ class PlantLink:
         name = _NAMES[type(ev)]
         self.relayed[name] = self.relayed.get(name, 0) + 1
 
-    def _from_controller(self, sp) -> bool:
-        """The setpoint is the controller's, group 0, for this vehicle (else counted by reason)."""
-        if sp.sysid != self.ctrl_sysid:
-            self.ignored["wrong_system"] += 1
+    def _from_controller(self, sp, addr) -> bool:
+        """The setpoint is the pinned controller's (a MAVLink 2 frame from its system AND component id, from
+        the configured source address or else the first that sent a valid setpoint), group 0, for this vehicle
+        (else counted by reason)."""
+        ignored = self.ignored
+        if not mc.is_mavlink2(sp.raw):
+            ignored["mavlink1"] += 1
+        elif sp.sysid != self.ctrl_sysid:
+            ignored["wrong_system"] += 1
+        elif sp.compid != self.ctrl_compid:
+            ignored["wrong_component"] += 1
+        elif self.ctrl_source is not None and addr != self.ctrl_source:
+            ignored["wrong_address"] += 1
         elif sp.group_mlx != 0:
-            self.ignored["wrong_group"] += 1
+            ignored["wrong_group"] += 1
         elif sp.target_system not in (0, self.sysid):
-            self.ignored["wrong_target"] += 1
+            ignored["wrong_target"] += 1
         else:
+            if self.ctrl_source is None:
+                self.ctrl_source = addr
             return True
         return False
 

@@ -4,7 +4,8 @@ Lockstep, per frame k: sense (once) -> encode -> send with the streams due -> wr
 row -> await the setpoint stamped t_k -> apply -> row -> step: mission.inprocess.fly()'s order, so the
 two-process ground truth equals the in-process one bit for bit. Realtime: the same frames paced by the wall
 clock after a handshake on frame 0, the latest valid setpoint held, the failsafe after a silence. `run()`
-returns the exit code (0, or 3 after giving up); logs are flushed on every exit. Spec: docs/protocol.md.
+returns the exit code (0, 3 after giving up, 4 crashed: sitl_plant.crash, checked after every frame's step);
+logs are flushed on every exit. Spec: docs/protocol.md.
 """
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ from vehicle_interface.transport import Transport
 from . import codec as mc
 from .clock import HELD, PlantClock
 from .config import PlantConfig
+from .crash import crash_reason
 from .dynamics import VehicleParams, hover_state
 from .groundtruth import groundtruth_row
 from .link import PlantLink
@@ -35,6 +37,7 @@ from .telemetry import fields_from_sensors
 
 EXIT_OK = 0
 EXIT_GAVE_UP = 3
+EXIT_CRASHED = 4
 
 
 @dataclass
@@ -91,6 +94,7 @@ class PlantProcess:
         self.frames = 0
         self.step_wall_s = 0.0
         self.exit_reason = "running"
+        self.crash = None                   # (t_s, reason) once sitl_plant.crash says the vehicle crashed
 
     # -- what the link reports and acts on -------------------------------------------------------------------------
 
@@ -169,6 +173,8 @@ class PlantProcess:
                 plant.step_frame()
                 self.step_wall_s += perf() - t
                 k += 1
+                if self._crashed():
+                    break
                 if k >= next_status:
                     next_status += status_every
                     self.write_status()
@@ -220,12 +226,14 @@ class PlantProcess:
             plant.step_frame()
             self.step_wall_s += perf() - t
             k += 1
+            if self._crashed():
+                break
             if k >= next_status:
                 next_status += status_every
                 self.write_status()
         self.frames = k
         stopped = self._stop_signal is not None
-        if not stopped:
+        if not stopped and self.crash is None:
             clock.serve_until(t0 + k * period)
             clock.count_missed(k - 1)
         return self._end(stopped)
@@ -235,7 +243,13 @@ class PlantProcess:
         the final ground-truth row."""
         code = EXIT_OK
         t = self.plant.time_s
-        if self.clock.gave_up:
+        if self.crash is not None:
+            self.exit_reason, code = "crashed", EXIT_CRASHED
+            self.set_armed(False)
+            text = f"sim ended t={t:.2f}s: crashed: {self.crash[1]}"     # STATUSTEXT keeps 50 characters
+            self._say(f"CRASHED at t={self.crash[0]:.3f} s: {self.crash[1]}; disarmed, run ended; "
+                      f"exit code {EXIT_CRASHED}")
+        elif self.clock.gave_up:
             self.exit_reason, code = "gave_up", EXIT_GAVE_UP
             text = f"sim ended t={t:.2f}s: no controller"
         elif stopped:
@@ -250,6 +264,15 @@ class PlantProcess:
         self.gt.write(groundtruth_row(self.plant))
         self.write_status()
         return code
+
+    def _crashed(self) -> bool:
+        """sitl_plant.crash's rule on the state after this frame's step; records the first crash."""
+        plant, c = self.plant, self.cfg.crash
+        reason = crash_reason(plant.state, plant.touchdowns, c.box, c.max_tilt_deg)
+        if reason is None:
+            return False
+        self.crash = (plant.time_s, reason)
+        return True
 
     # -- end -------------------------------------------------------------------------------------------------------
 
@@ -269,6 +292,7 @@ class PlantProcess:
         return {
             "exit_reason": self.exit_reason,
             "exit_code": code,
+            "crash": {"t_s": self.crash[0], "reason": self.crash[1]} if self.crash is not None else None,
             "signal": self._stop_signal if self._stop_signal not in (None, -1) else None,
             "clock": cfg.clock.mode,
             "frames": self.frames,

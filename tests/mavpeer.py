@@ -66,7 +66,7 @@ class Stats:
 class MavPeer:
     """A scripted MAVLink peer on 127.0.0.1:<free port>."""
 
-    def __init__(self, system_id: int = 2, component_id: int = 1, thrust_01: float | None = None):
+    def __init__(self, system_id: int = 2, component_id: int = 191, thrust_01: float | None = None):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.port = self.sock.getsockname()[1]

@@ -21,6 +21,11 @@ wind:
 ground:                   # touchdown limits (docs/ground.md): above either, a touchdown is a crash
   crash_speed_m_s: 3.0    # impact speed |v|: a 0.46 m free fall, ~4x the firmwares' landing speeds
   crash_tilt_deg: 60.0    # tilt of body up from vertical: PX4's failure detector FD_FAIL_R / FD_FAIL_P
+crash:                    # the run ends "crashed" (exit 4) past any of these (sitl_plant.crash), or on a crash
+  max_tilt_deg: 60.0      # touchdown or a non-finite state; tilt of body up from vertical: PX4's FD_FAIL_R / _P
+  box:                    # the flight box around home: a fly-away or a kilometre slide, never a mission
+    horizontal_m: 10000.0
+    up_m: 1000.0
 imu:
   accel_noise_std_m_s2: 0.0
   gyro_noise_std_rad_s: 0.0
@@ -30,6 +35,9 @@ mavlink:
   system_id: 1
   component_id: 1
   controller_system_id: 2
+  controller_component_id: 191      # setpoints only from this system AND component (offboard-ctrl's 191)
+  controller_source_address: none   # HOST:PORT setpoints must come from; none: pinned to the first valid sender
+  listen_host: 127.0.0.1            # the interface to bind; 0.0.0.0 (every interface) is an explicit choice
   listen_port: 14560
   controller_address: 127.0.0.1:14540
   gcs_address: 127.0.0.1:14550
@@ -51,6 +59,11 @@ clock:
   resend_after_wall_s: 0.05
   give_up_after_wall_s: 10.0
   setpoint_timeout_sim_s: 1.0
+  # realtime: a setpoint whose time_usec is older than this (simulated s) is stale, not applied; 3 frames at
+  # 500 Hz: the answer to frame k may arrive during frame k+1 on a loaded machine, never 3 frames late on a
+  # healthy link, while 6 ms of a raw torque cannot tip the vehicle far (docs/protocol.md, Clocks)
+  max_setpoint_age_sim_s: 0.006
+  hold_after_sim_s: 0.006   # realtime: no fresh setpoint for this long: level-and-hold-altitude until the timeout
   # lockstep: after sending a frame, poll the socket this long (wall seconds) before sleeping in select().
   # Worth it only when the controller has a CPU of its own (a sleeping CPU takes ~0.1 ms to wake on a VM);
   # never on one shared CPU. sitl-mission fly sets it itself (README: "How a lockstep pair waits").

@@ -1,0 +1,177 @@
+"""The plant's own safety: stale setpoints refused, the level-and-hold-altitude hold within a few frames of a
+setpoint loss, and the crash end state (exit 4, `crashed` in summary.json, a STATUSTEXT) for a tilt, a ground
+impact, a box exit and a non-finite state, in lockstep and realtime (over MemoryTransport)."""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+
+from sitl_plant.crash import crash_reason
+from sitl_plant.failsafe import FailsafeGains, hold_inputs
+from sitl_plant.ground import Touchdown
+from sitl_plant.groundtruth import COLUMNS
+from sitl_plant.logs import GROUNDTRUTH_FILE
+from sitl_plant.process import EXIT_CRASHED, EXIT_OK
+from vehicle_interface.logformat import open_log_read
+from vehicle_interface.waypoints import FlightBox
+
+from test_plant_loop import HOVER, VEHICLE, _cfg, fly
+
+FRAME_S = 0.002
+LEVEL = [0.0, 0.0, 2.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0]
+
+
+def _gt(log_dir) -> dict:
+    with open_log_read(log_dir / GROUNDTRUTH_FILE) as f:
+        arr = np.loadtxt(f, delimiter=",", skiprows=1, ndmin=2)
+    return {name: arr[:, i] for i, name in enumerate(COLUMNS)}
+
+
+# -- the one crash rule ------------------------------------------------------------------------------------------
+
+def test_crash_reason_names_each_condition():
+    box = FlightBox()
+    assert crash_reason(LEVEL, [], box, 60.0) is None
+    nan = list(LEVEL)
+    nan[4] = math.nan
+    assert "non-finite state" in crash_reason(nan, [], box, 60.0)
+    td = Touchdown(1.0, 5.0, 3.0, (0.0, 0.0, 0.0), True, "impact speed 5.00 m/s > 3 m/s")
+    assert crash_reason(LEVEL, [td], box, 60.0).startswith("ground impact: crashed at t=1.000 s")
+    assert crash_reason(LEVEL, [replace(td, crash=False)], box, 60.0) is None
+    tilted = list(LEVEL)
+    tilted[6], tilted[7] = math.radians(45.0), math.radians(40.0)     # acos(cos 45 cos 40) = 57.2 deg
+    assert crash_reason(tilted, [], box, 60.0) is None
+    tilted[7] = math.radians(45.0)                                     # acos(0.5) = 60.0 deg + a little
+    tilted[6] = math.radians(45.1)
+    assert "tilt 60.1 deg > crash.max_tilt_deg 60 deg" == crash_reason(tilted, [], box, 60.0)
+    far = list(LEVEL)
+    far[0] = 10_001.0
+    assert "left the flight box" in crash_reason(far, [], box, 60.0)
+    far[0], far[2] = 0.0, 1_000.5
+    assert "above home" in crash_reason(far, [], box, 60.0)
+
+
+def test_the_hold_levels_and_holds_altitude_with_hover_thrust():
+    g = FailsafeGains()
+    thrust, tx, ty, tz = hold_inputs(LEVEL, VEHICLE, 2.0, g)
+    assert thrust == VEHICLE.mass_kg * VEHICLE.gravity_m_s2 and (tx, ty, tz) == (0.0, 0.0, 0.0)
+    s = list(LEVEL)
+    s[2], s[6], s[9] = 1.5, 0.1, 0.2                    # 0.5 m low, rolled right, rolling right
+    thrust, tx, _, _ = hold_inputs(s, VEHICLE, 2.0, g)
+    assert tx < 0 and thrust > VEHICLE.mass_kg * VEHICLE.gravity_m_s2 / math.cos(0.1)   # back level, climb
+
+
+# -- the process: crash end states ------------------------------------------------------------------------------
+
+def _ctrl_texts(ctrl) -> str:
+    return " ".join(m.text for m in ctrl.received if m.get_type() == "STATUSTEXT")
+
+
+def _assert_crashed(code, s, err, ctrl, why):
+    assert code == EXIT_CRASHED == 4 and s["exit_reason"] == "crashed" and s["exit_code"] == 4, err
+    assert why in s["crash"]["reason"] and f"CRASHED at t={s['crash']['t_s']:.3f} s: {why}" in err
+    assert "crashed" in _ctrl_texts(ctrl) and s["armed_at_exit"] is False
+
+
+def test_a_flip_ends_the_run_crashed(tmp_path):
+    code, proc, ctrl, err, s = fly(tmp_path, lambda t, r: [1.0, 0.0, 0.0, HOVER], duration_s=3.0)
+    _assert_crashed(code, s, err, ctrl, "tilt ")
+    gt = _gt(tmp_path)
+    tilt = np.degrees(np.arccos(np.cos(gt["roll_rad"]) * np.cos(gt["pitch_rad"])))
+    assert tilt[-1] > 60.0 and tilt[-2] <= 60.0            # stopped at the first frame past the limit
+    assert s["crash"]["t_s"] < 1.0 and s["frames"] < 500
+
+
+def test_a_ground_impact_ends_the_run_crashed(tmp_path):
+    code, proc, ctrl, err, s = fly(tmp_path, lambda t, r: [0.0, 0.0, 0.0, 0.0], duration_s=3.0)   # 2 m free fall
+    _assert_crashed(code, s, err, ctrl, "ground impact")
+    assert s["touchdowns"][0]["crash"] and s["touchdowns"][0]["speed_m_s"] > 6.0
+    assert 0.6 < s["crash"]["t_s"] < 0.7                   # sqrt(2 * 2 m / g) = 0.64 s
+
+
+def test_leaving_the_flight_box_ends_the_run_crashed(tmp_path):
+    cfg = _cfg()
+    cfg = replace(cfg, crash=replace(cfg.crash, box=FlightBox(horizontal_m=100.0, up_m=2.2)))
+    code, proc, ctrl, err, s = fly(tmp_path, lambda t, r: [0.0, 0.0, 0.0, 1.0], cfg=cfg, duration_s=3.0)
+    _assert_crashed(code, s, err, ctrl, "left the flight box")
+    assert -_gt(tmp_path)["pos_d_m"][-1] > 2.2
+
+
+def test_a_non_finite_state_ends_the_run_crashed(tmp_path, monkeypatch):
+    from sitl_plant.plant import PlantSim
+    step = PlantSim.step_frame
+
+    def diverging(self):
+        step(self)
+        if self.time_us >= 20_000:
+            self.model.state[5] = math.inf
+    monkeypatch.setattr(PlantSim, "step_frame", diverging)
+    code, proc, ctrl, err, s = fly(tmp_path, lambda t, r: [0.0, 0.0, 0.0, HOVER], duration_s=1.0)
+    _assert_crashed(code, s, err, ctrl, "non-finite state")
+    assert s["crash"]["t_s"] == 0.02
+
+
+def test_a_flip_ends_a_realtime_run_crashed(tmp_path):
+    cfg = _cfg(mode="realtime")
+    code, proc, ctrl, err, s = fly(tmp_path, lambda t, r: [1.0, 0.0, 0.0, HOVER], cfg=cfg, duration_s=3.0)
+    _assert_crashed(code, s, err, ctrl, "tilt ")
+
+
+def test_a_hover_does_not_crash(tmp_path):
+    code, proc, ctrl, err, s = fly(tmp_path, lambda t, r: [0.0, 0.0, 0.0, HOVER], duration_s=0.5)
+    assert code == EXIT_OK and s["exit_reason"] == "duration" and s["crash"] is None, err
+
+
+# -- realtime: stale setpoints and the hold ----------------------------------------------------------------------
+
+def test_stale_setpoints_are_not_applied(tmp_path):
+    """Every answer stamped 20 ms (10 frames) before the frame it answers: stale, counted, the plant holds
+    level instead of applying its full roll torque."""
+    cfg = _cfg(mode="realtime")
+
+    def late(t, r):
+        if t == 0:
+            return [0.0, 0.0, 0.0, HOVER]
+        return [ctrl_box["c"].setpoint(t - 20_000, [1.0, 0.0, 0.0, HOVER])] if t > 20_000 else None
+    ctrl_box = {}
+    from test_plant_loop import Controller
+    orig_init = Controller.__init__
+
+    def init(self, transport, policy):
+        orig_init(self, transport, policy)
+        ctrl_box["c"] = self
+    Controller.__init__ = init
+    try:
+        code, proc, ctrl, err, s = fly(tmp_path, late, cfg=cfg, duration_s=0.3)
+    finally:
+        Controller.__init__ = orig_init
+    assert code == EXIT_OK and s["exit_reason"] == "duration", err
+    stale = s["setpoints"]["ignored_by_reason"]["stale"]
+    assert stale >= 100 and s["setpoints"]["accepted"] == 1           # the handshake's answer only
+    gt = _gt(tmp_path)
+    assert np.max(np.abs(gt["roll_rad"])) < 1e-9                      # the roll torque never acted
+    assert s["failsafe"]["hold_entries"] == 1 and s["failsafe"]["first_hold_t_s"] <= 0.01
+
+
+def test_setpoint_loss_reaches_the_hold_within_a_few_frames(tmp_path):
+    """A roll torque until t = 0.1 s, then silence: within 4 frames the plant's own hold takes over (restoring
+    torque, thrust near hover) and levels the vehicle before the 1 s failsafe (the raw torque held for the
+    timeout, the old rule, rolled it to 127 deg)."""
+    cfg = _cfg(mode="realtime")
+    loss_us = 100_000
+    code, proc, ctrl, err, s = fly(tmp_path, lambda t, r: [0.3, 0.0, 0.0, HOVER] if t < loss_us else None,
+                                   cfg=cfg, duration_s=1.0)
+    assert code == EXIT_OK and s["exit_reason"] == "duration" and s["failsafe"]["entries"] == 0, err
+    gt = _gt(tmp_path)
+    t, roll, tq = gt["time_s"], gt["roll_rad"], gt["torque_roll_nm"]
+    hold = np.nonzero((t > 0.1) & (tq * np.sign(roll) < 0))[0]        # first frame the torque restores level
+    assert hold.size and t[hold[0]] <= 0.1 + 4 * FRAME_S + 1e-9, (t[hold[0]], err)
+    assert "hold at t=" in err and s["failsafe"]["hold_entries"] >= 1
+    weight = VEHICLE.mass_kg * VEHICLE.gravity_m_s2
+    after = t >= t[hold[0]]
+    assert np.all(np.abs(gt["thrust_n"][after] / weight - 1.0) < 0.3)           # near hover thrust
+    peak = np.max(np.abs(roll))
+    assert peak < math.radians(30) and abs(roll[-1]) < 0.15 * peak             # levelled
+    assert abs(gt["pos_d_m"][-1] - gt["pos_d_m"][hold[0]]) < 0.1               # altitude held
