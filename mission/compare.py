@@ -81,7 +81,7 @@ def run_compare_job(cj: CompareJob) -> dict:
     from .logs import flight_dir, write_flight
     j = cj.job
     out = {"tag": cj.tag, "role": cj.role, "seed": j.seed, "iae": {}, "weights": {}, "held": {}, "guarded": {},
-           "wind_mismatch_m_s": 0.0}
+           "wind_mismatch_m_s": 0.0, "crashed": {}}
     centres = None
     if ControllerKind.SF_IDOBC in j.controllers:
         centres = train_centres(j.plant_cfg, j.vehicle, j.ctrl_cfg, j.ctrl_vehicle, j.plan, j.seed)
@@ -91,6 +91,9 @@ def run_compare_job(cj: CompareJob) -> dict:
         flight = fly(j.plant_cfg, j.vehicle, j.ctrl_cfg, j.ctrl_vehicle, kind, j.plan, j.seed,
                      centres=centres if kind == ControllerKind.SF_IDOBC else None)
         iae = iae_per_axis(flight.log, j.plan)
+        if flight.crash is not None:        # an IAE up to a crash is no score: NaN, and the crash is reported
+            iae = {a: math.nan for a in iae}
+            out["crashed"][kind] = {"t_s": flight.crash[0], "reason": flight.crash[1]}
         out["iae"][kind] = {a: iae[a] for a in cj.axes}
         out["held"][kind], out["guarded"][kind] = int(flight.held_steps), int(flight.guarded_steps)
         if kind == ControllerKind.SF_IDOBC:
@@ -361,6 +364,18 @@ def _weights(rs) -> dict:
             for ch in rs[0]["weights"]}
 
 
+def _crashes(seeds_r, controllers, warnings: list) -> dict:
+    """{controller: [{'seed', 't_s', 'reason'}]} of the crashed flights (sitl_plant.crash); one warning each."""
+    crashed = {c: [{"seed": r["seed"], **r["crashed"][c]} for r in seeds_r if c in r.get("crashed", {})]
+               for c in controllers}
+    for c, cs in crashed.items():
+        if cs:
+            warnings.append(f"{c}: CRASHED on {len(cs)} of {len(seeds_r)} seeds (IAE NaN): " + "; ".join(
+                f"seed {x['seed']} at t={x['t_s']:.2f} s: {x['reason']}" for x in cs[:3])
+                + (" ..." if len(cs) > 3 else ""))
+    return crashed
+
+
 def analyze(results, controllers=None, baseline: str | None = None, axes=None, meta: dict | None = None) -> dict:
     """The comparison object (shape in the module docstring) from run_compare_job results of ONE comparison."""
     seeds_r = sorted((r for r in results if r.get("role", "seed") == "seed"), key=lambda r: r["seed"])
@@ -400,6 +415,7 @@ def analyze(results, controllers=None, baseline: str | None = None, axes=None, m
                             f"{len(w['growing_seeds'])} of {len(seeds_r)} seeds: {_seed_list(w['growing_seeds'])}")
     if any(w["growing_seeds"] for w in weights.values()):
         warnings.append("remedy: " + ex.growth_remedy((meta or {}).get("config", {}).get("adaptation", "paper")))
+    crashed = _crashes(seeds_r, controllers, warnings)
     for c in controllers:
         if held[c] or guarded[c]:
             warnings.append(f"{c}: {held[c]} held (safe hover) and {guarded[c]} singularity-guarded control steps "
@@ -413,7 +429,8 @@ def analyze(results, controllers=None, baseline: str | None = None, axes=None, m
                 "axes": axes, "iae": iae,
                 "no_wind_floor": {a: floor_r[0]["iae"]["SF"][a] for a in axes} if floor_r else {},
                 "reduction_pct": red, "win_share": wins, "weights": weights, "held_steps": held,
-                "guarded_steps": guarded, "wind_mismatch_m_s": mismatch, "warnings": warnings})
+                "guarded_steps": guarded, "wind_mismatch_m_s": mismatch, "warnings": warnings,
+                "crashed": crashed, "status": "crashed" if any(crashed.values()) else "completed"})
     return out
 
 

@@ -20,6 +20,7 @@ from offboard_ctrl.rbf import kmeans_centres
 from offboard_ctrl.selection import make_controller
 from vehicle_interface.waypoints import MissionPlan
 from sitl_plant.config import PlantConfig
+from sitl_plant.crash import crash_reason
 from sitl_plant.dynamics import hover_state
 from sitl_plant.groundtruth import COLUMNS, groundtruth_row
 from sitl_plant.plant import PlantSim
@@ -57,6 +58,7 @@ class Flight:
     held_steps: int
     guarded_steps: int
     lyapunov: dict = field(default_factory=dict)   # per channel: V of Eq. (38), Theta* = 0 (record_lyapunov)
+    crash: tuple | None = None    # (t_s, reason): sitl_plant.crash ended the flight there, as it ends the plant's
 
 
 def start_state(plan: MissionPlan):
@@ -67,7 +69,7 @@ def fly(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: ControllerConf
         kind: str, plan: MissionPlan, seed: int, centres: RbfCentres | None = None, record_errors: bool = False,
         duration_s: float | None = None, record_lyapunov: bool = False) -> Flight:
     """One flight of `plan` with controller `kind` (a built-in kind or package.module:Class, offboard_ctrl.selection),
-    plant wind seeded by `seed`."""
+    plant wind seeded by `seed`; it ends early, crashed, where sitl_plant.crash ends a plant process's run."""
     plant = PlantSim(plant_cfg, vehicle, start_state(plan), seed)
     ctrl = make_controller(kind, ctrl_cfg, ctrl_vehicle, centres, plant_cfg.frame_rate_hz, track_error=record_errors)
     frames = int(round((duration_s or plan.duration_s) * plant_cfg.frame_rate_hz))
@@ -77,6 +79,7 @@ def fly(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: ControllerConf
     lyap = {ch: [] for ch in CHANNELS} if record_lyapunov else {}
     held = guarded = 0
     ref, next_switch_s = None, -math.inf
+    crash, limits = None, plant_cfg.crash
     for _ in range(frames):
         meas = wire_measurement(fields_from_sensors(plant.sensors()))
         t_s = plant.time_s
@@ -99,11 +102,15 @@ def fly(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: ControllerConf
             for ch, m in ctrl.monitor().items():
                 lyap[ch].append(m["v"])
         plant.step_frame()
+        reason = crash_reason(plant.state, plant.touchdowns, limits.box, limits.max_tilt_deg)
+        if reason is not None:
+            crash = (plant.time_s, reason)
+            break
     rows.append(groundtruth_row(plant))
     arr = np.array(rows)
     log = {name: arr[:, i] for i, name in enumerate(COLUMNS)}
     return Flight(log, {ch: np.array(v) for ch, v in errors.items()}, {ch: np.array(v) for ch, v in theta.items()},
-                  held, guarded, {ch: np.array(v) for ch, v in lyap.items()})
+                  held, guarded, {ch: np.array(v) for ch, v in lyap.items()}, crash)
 
 
 def train_centres(plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, plan, seed) -> RbfCentres:

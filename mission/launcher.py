@@ -37,6 +37,7 @@ from vehicle_interface.vehicle import load_vehicle
 from .experiments import growth_warnings, same_seed_baseline, weight_growth
 from .inprocess import train_centres, with_turbulence
 from sitl_plant.logs import STATUS_FILE, TLOG_FILE, read_status
+from sitl_plant.process import EXIT_CRASHED
 
 from .logs import CONTROLLER, GROUNDTRUTH, mission_yaml, read_controller, read_groundtruth
 from .metrics import iae_per_axis
@@ -263,9 +264,9 @@ def _supervise(children, timeout_s: float, tick=None) -> None:
         codes = {c.name: c.proc.poll() for c in children}
         for c in children:
             code = codes[c.name]
-            if code not in (None, 0):
+            if code not in (None, 0) and not (c.name == "plant" and code == EXIT_CRASHED):
                 raise LaunchError(f"{c.name} exited with code {code}; its last output:\n{_tail(c.out_path)}")
-        if codes["plant"] == 0:
+        if codes["plant"] in (0, EXIT_CRASHED):      # a crash is an end state, reported from summary.json
             return
         if codes["controller"] == 0 and codes["plant"] is None:
             # the controller finished the mission; the plant logs its last row and exits by itself
@@ -393,10 +394,12 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
                   {"plant": dataclasses.replace(plant_cfg, seed=seed, clock=dataclasses.replace(plant_cfg.clock, mode=clock)),
                    "controller": ctrl_cfg, "vehicle": load_vehicle(plant_cfg.vehicle)},
                   {"wall_time_s": wall_s, "startup_s": startup_s, "flight_wall_s": flight_s})
+    status, status_text = flight_status(iae, plant_summary, ctrl_summary)
     baseline = {}
     if any(w["growing"] for w in weights.values()):
         baseline = same_seed_baseline(plant_cfg, ctrl_cfg, plan, seed)
     return {"experiment": plan.name, "controller": controller, "iae": iae, "weights": weights,
+            "status": status, "status_text": status_text, "crash": plant_summary.get("crash"),
             "adaptation": ctrl_cfg.rbf.adaptation, "baseline_iae": baseline,
             "wind": plant_cfg.wind.turbulence,
             "coupling": plant_cfg.coupling,
@@ -410,6 +413,28 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
 
 
 RESULTS = "results.json"
+
+EXIT_FLIGHT_CRASHED = 4       # sitl-mission fly: the plant ended the run crashed (sitl_plant.crash)
+EXIT_FLIGHT_FAILED = 5        # sitl-mission fly: failsafe entered, mission not completed, or an IAE not finite
+
+
+def flight_status(iae: dict, plant_summary: dict, ctrl_summary: dict) -> tuple:
+    """(status, one line) of a two-process flight: 'crashed', 'failsafe' (the plant's level-and-descend after
+    a setpoint loss), 'failed' (an IAE not finite), 'incomplete' (the plant or the controller did not finish)
+    or 'completed' (the line is then empty)."""
+    crash = plant_summary.get("crash")
+    if plant_summary.get("exit_reason") == "crashed" and isinstance(crash, dict):
+        return "crashed", f"CRASHED at t={crash.get('t_s', math.nan):.2f} s: {crash.get('reason')}"
+    fs = plant_summary.get("failsafe") or {}
+    if fs.get("entries"):
+        return "failsafe", (f"FAILSAFE at t={fs.get('first_entry_t_s') or math.nan:.2f} s: the plant lost the "
+                            f"controller's setpoints and flew its level-and-descend hold")
+    if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in iae.values()):
+        return "failed", "FAILED: the IAE is not finite (the flight diverged)"
+    if plant_summary.get("exit_reason") != "duration" or ctrl_summary.get("exit_reason") != "mission complete":
+        return "incomplete", (f"INCOMPLETE: plant {plant_summary.get('exit_reason')!r}, controller "
+                              f"{ctrl_summary.get('exit_reason')!r}")
+    return "completed", ""
 
 
 def process_age_s() -> float:
@@ -467,7 +492,8 @@ def write_results(path: Path, iae: dict, groundtruth: dict, plant_summary: dict,
     """results.json of a run folder (format: docs/protocol.md, Logs); returns what it wrote."""
     last = {k: float(v[-1]) for k, v in groundtruth.items() if len(v)}
     completed = plant_summary.get("exit_reason") == "duration" and ctrl_summary.get("exit_reason") == "mission complete"
-    data = {"iae": iae,
+    status, status_text = flight_status(iae, plant_summary, ctrl_summary)
+    data = {"iae": iae, "status": status, "status_text": status_text, "crash": plant_summary.get("crash"),
             "end_state": {"time_s": last.get("time_s"),
                           "pos_ned_m": [last.get(k) for k in ("pos_n_m", "pos_e_m", "pos_d_m")],
                           "euler_frd_rad": [last.get(k) for k in ("roll_rad", "pitch_rad", "yaw_rad")],
@@ -523,17 +549,23 @@ def cmd_fly(args) -> int:
     except LaunchError as exc:
         print(f"sitl-mission fly: {exc}", file=sys.stderr)
         return 2 if isinstance(exc, LaunchUsageError) else 1
+    status, status_text = res["status"], res["status_text"]
     shape = {res["experiment"]: {res["controller"]: {"iae_mean": res["iae"],
-                                                     "iae_std": {k: 0.0 for k in res["iae"]}}}}
+                                                     "iae_std": {k: 0.0 for k in res["iae"]},
+                                                     "status": status, "status_text": status_text,
+                                                     "crash": res["crash"]}}}
     if args.json:
         print(json.dumps(shape))
         out = sys.stderr
     else:
         out = sys.stdout
         law = f" (adaptation {res['adaptation']})" if res["controller"] == ControllerKind.SF_IDOBC else ""
+        score = "IAE" if status == "completed" else f"{status_text}; IAE up to the end (not a score)"
         print(f"{res['experiment']} mission, {res['controller']}{law}, clock {args.clock}, wind {res['wind']}, "
-              f"coupling {res['coupling']}, seed {args.seed}: IAE "
+              f"coupling {res['coupling']}, seed {args.seed}: {score} "
               + ", ".join(f"{k} {v:.4f}" for k, v in res["iae"].items()))
+    if status != "completed":
+        print(f"sitl-mission fly: {status_text}", file=sys.stderr)
     base = res["baseline_iae"]
     for line in growth_warnings(res["weights"], res["adaptation"], base and (
             "SF-DOBC on the same mission and seed (in-process, as lockstep flies it): IAE "
@@ -547,7 +579,7 @@ def cmd_fly(args) -> int:
     startup = res["startup_s"]
     split = f" (start-up {startup:.1f} s, flight {res['flight_wall_s']:.1f} s)" if startup is not None else ""
     print(f"wall time {res['wall_time_s']:.1f} s{split}", file=out)
-    return 0
+    return 0 if status == "completed" else EXIT_FLIGHT_CRASHED if status == "crashed" else EXIT_FLIGHT_FAILED
 
 
 def register(sub):

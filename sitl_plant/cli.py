@@ -14,7 +14,7 @@ Realtime waits for the controller's first answer indefinitely (Ctrl-C ends it) u
 lockstep gives up after the config's clock.give_up_after_wall_s ('never' waits). At the end the plant sends a
 STATUSTEXT and a HEARTBEAT with MAV_STATE_POWEROFF (the controller exits on it).
 Exit codes: 0 done (duration reached, or stopped by SIGINT/SIGTERM), 2 bad config / arguments / port in use,
-3 gave up waiting for the controller. The log paths are printed on stdout at exit.
+3 gave up waiting for the controller, 4 crashed (sitl_plant.crash: tilt, crash touchdown, flight box, NaN). The log paths are printed on stdout at exit.
 """
 from __future__ import annotations
 

@@ -139,7 +139,8 @@ def test_cli_fly_prints_repro_json_shape(short_hover, tmp_path):
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
     assert set(data) == {"short-hover"}
-    assert set(data["short-hover"]["SF"]) == {"iae_mean", "iae_std"}
+    assert set(data["short-hover"]["SF"]) == {"iae_mean", "iae_std", "status", "status_text", "crash"}
+    assert data["short-hover"]["SF"]["status"] == "completed" and data["short-hover"]["SF"]["crash"] is None
     assert set(data["short-hover"]["SF"]["iae_mean"]) == {"x", "y", "z", "psi"}
     assert "groundtruth" in out.stderr and "wall time" in out.stderr
 

@@ -293,3 +293,20 @@ def test_repro_prints_the_seeds_asked_not_the_floors(monkeypatch, capsys):
     assert main(["repro", "--experiment", "hover", "--seeds", "5"]) == 0
     out = capsys.readouterr().out
     assert "seeds 5 (1)" in out and "nan" not in out.split("\n", 1)[1]
+
+
+def test_a_crashed_in_process_flight_is_reported_not_scored(mission_file, configs):
+    """The in-process flight ends where sitl_plant.crash says (as the plant process does); compare gives it a
+    NaN IAE, a CRASHED warning and status 'crashed'."""
+    plan = load_mission(mission_file)
+    flip = "tests.flip_controller:FlipController"
+    jobs = cmp.build_jobs(plan, [1, 2], ("SF", flip), *configs, floor=False)
+    results = cmp.run_jobs(jobs, None)
+    a = cmp.analyze(results, ["SF", flip], "SF")
+    assert a["status"] == "crashed" and a["crashed"]["SF"] == []
+    assert [c["seed"] for c in a["crashed"][flip]] == [1, 2]
+    assert all("tilt" in c["reason"] and 0.0 < c["t_s"] < 1.0 for c in a["crashed"][flip])
+    assert all(math.isnan(v) for v in a["iae"][flip]["x"]["per_seed"])
+    assert all(math.isfinite(v) for v in a["iae"]["SF"]["x"]["per_seed"])
+    assert any(w.startswith(f"{flip}: CRASHED on 2 of 2 seeds") for w in a["warnings"])
+    assert "WARNING: " + next(w for w in a["warnings"] if "CRASHED" in w) in cmp.format_text(a)

@@ -13,23 +13,9 @@ from sitl_plant.link import PlantLink
 from sitl_plant.logs import TlogWriter
 from vehicle_interface.transport import MemoryTransport
 
+from test_plant_wire import Vehicle
+
 CFG = load_plant_config()
-
-
-class Vehicle:
-    armed = True
-
-    def mav_state(self):
-        return mavlink.MAV_STATE_ACTIVE
-
-    def set_armed(self, armed):
-        self.armed = armed
-
-    def landed_state(self):
-        return mavlink.MAV_LANDED_STATE_IN_AIR
-
-    def battery(self):
-        return None
 
 
 def _link(tmp_path, **mav):

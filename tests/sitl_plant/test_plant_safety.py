@@ -156,7 +156,7 @@ def test_stale_setpoints_are_not_applied(tmp_path):
 
 
 def test_setpoint_loss_reaches_the_hold_within_a_few_frames(tmp_path):
-    """A roll torque until t = 0.1 s, then silence: within 4 frames the plant's own hold takes over (restoring
+    """A roll torque until t = 0.1 s, then silence: within a few frames the plant's own hold takes over (restoring
     torque, thrust near hover) and levels the vehicle before the 1 s failsafe (the raw torque held for the
     timeout, the old rule, rolled it to 127 deg)."""
     cfg = _cfg(mode="realtime")
@@ -167,7 +167,9 @@ def test_setpoint_loss_reaches_the_hold_within_a_few_frames(tmp_path):
     gt = _gt(tmp_path)
     t, roll, tq = gt["time_s"], gt["roll_rad"], gt["torque_roll_nm"]
     hold = np.nonzero((t > 0.1) & (tq * np.sign(roll) < 0))[0]        # first frame the torque restores level
-    assert hold.size and t[hold[0]] <= 0.1 + 4 * FRAME_S + 1e-9, (t[hold[0]], err)
+    # the last answer (frame 0.098 s) is accepted up to max_setpoint_age late, the hold follows hold_after later
+    bound = 0.1 + cfg.clock.max_setpoint_age_sim_s + cfg.clock.hold_after_sim_s + 2 * FRAME_S   # 8 frames
+    assert hold.size and t[hold[0]] <= bound + 1e-9, (t[hold[0]], err)
     assert "hold at t=" in err and s["failsafe"]["hold_entries"] >= 1
     weight = VEHICLE.mass_kg * VEHICLE.gravity_m_s2
     after = t >= t[hold[0]]
@@ -175,3 +177,47 @@ def test_setpoint_loss_reaches_the_hold_within_a_few_frames(tmp_path):
     peak = np.max(np.abs(roll))
     assert peak < math.radians(30) and abs(roll[-1]) < 0.15 * peak             # levelled
     assert abs(gt["pos_d_m"][-1] - gt["pos_d_m"][hold[0]]) < 0.1               # altitude held
+
+
+def test_with_50_ms_of_delay_each_way_the_plant_holds_instead_of_crashing(tmp_path):
+    """Every answer arrives 100 ms after its frame (50 ms each way): all are refused as stale, the plant holds
+    level, no crash (the flip torque they carry would have crashed it, as it did before)."""
+    import time as _time
+    from test_plant_loop import CTRL_ADDR, PLANT_ADDR, Controller
+    from sitl_plant.process import PlantProcess, RunOptions
+    from vehicle_interface.transport import MemoryTransport
+    import io
+    import json
+
+    class Delayed(Controller):
+        def run(self):
+            pending = []
+            while not self.stop.is_set():
+                now = _time.monotonic()
+                while pending and pending[0][0] <= now:
+                    self.transport.send(pending.pop(0)[1], PLANT_ADDR)
+                for data, _ in self.transport.recv(0.002):
+                    for m in self.parser.parse_buffer(data) or []:
+                        if m.get_type() == "ODOMETRY":
+                            pending.append((_time.monotonic() + 0.1,
+                                            self.setpoint(m.time_usec, [0.5, 0.0, 0.0, HOVER])))
+
+    plant_t, ctrl_t = MemoryTransport.pair(PLANT_ADDR, CTRL_ADDR)
+    ctrl, err = Delayed(ctrl_t, None), io.StringIO()
+    proc = PlantProcess(_cfg(mode="realtime"), VEHICLE, RunOptions(duration_s=0.6, log_dir=tmp_path), plant_t,
+                        err=err)
+    ctrl.start()
+    try:
+        code = proc.run()
+    finally:
+        ctrl.stop.set()
+        ctrl.join(5)
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert code == EXIT_OK and s["crash"] is None and s["exit_reason"] == "duration", err.getvalue()
+    assert s["setpoints"]["ignored_by_reason"]["stale"] >= 200 and s["setpoints"]["accepted"] == 1
+    assert s["failsafe"]["hold_entries"] == 1 and "hold at t=" in err.getvalue()
+    gt = _gt(tmp_path)
+    roll = np.abs(gt["roll_rad"])      # the handshake's answer (frame 0, on time) acts until the hold, 3 frames
+    assert s["failsafe"]["first_hold_t_s"] <= 4 * FRAME_S + 1e-9
+    assert np.max(roll) < math.radians(2.0) and roll[-1] < 0.5 * np.max(roll)
+    assert np.max(np.abs(gt["pos_d_m"] - gt["pos_d_m"][0])) < 0.05
