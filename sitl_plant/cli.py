@@ -2,7 +2,7 @@
 
     sitl-plant [--config plant.yaml] [--dialect generic|px4|ardupilot] [--seed N] [--wind none|light|moderate|severe] [--coupling force|matched]
                [--clock lockstep|realtime] [--mission NAME|FILE | --start-ned N,E,D [--start-yaw-deg Y]]
-               [--duration-s T] [--listen-port P] [--controller-address HOST:PORT] [--gcs-address HOST:PORT|none]
+               [--duration-s T] [--listen-port P] [--listen-host HOST] [--controller-address HOST:PORT] [--gcs-address HOST:PORT|none]
                [--log-dir DIR] [--tlog-wall-clock] [--tlog-frames] [--give-up-after-wall-s S|never]
                [--signing-key-file PATH]
     sitl-plant wind --altitude-m H --w20-kt W --airspeed-m-s V --dt S --seconds T --seed N --out FILE.csv
@@ -15,7 +15,7 @@ Realtime waits for the controller's first answer indefinitely (Ctrl-C ends it) u
 lockstep gives up after the config's clock.give_up_after_wall_s ('never' waits). At the end the plant sends a
 STATUSTEXT and a HEARTBEAT with MAV_STATE_POWEROFF (the controller exits on it).
 Exit codes: 0 done (duration reached, or stopped by SIGINT/SIGTERM), 2 bad config / arguments / port in use,
-3 gave up waiting for the controller. The log paths are printed on stdout at exit. With a signing key
+3 gave up waiting for the controller, 4 crashed (sitl_plant.crash: tilt, crash touchdown, flight box, NaN). The log paths are printed on stdout at exit. With a signing key
 (--signing-key-file or $SITL_SIGNING_KEY) everything sent is signed and only signed setpoints and commands are
 accepted (unsigned: the GCS reads HEARTBEAT, PARAM_REQUEST_*, MISSION_REQUEST_LIST only).
 """
@@ -96,6 +96,9 @@ def run_parser() -> argparse.ArgumentParser:
                         "run until SIGINT/SIGTERM)")
     p.add_argument("--listen-port", type=_port, metavar="P",
                    help="the plant's UDP port (default: the config's mavlink.listen_port, 14560)")
+    p.add_argument("--listen-host", metavar="HOST",
+                   help="the interface to bind (0.0.0.0: every interface, reachable from other hosts; default: the "
+                        "config's mavlink.listen_host, 127.0.0.1)")
     p.add_argument("--controller-address", metavar="HOST:PORT",
                    help="where telemetry frames go (default: the config's mavlink.controller_address)")
     p.add_argument("--gcs-address", metavar="HOST:PORT|none",
@@ -185,6 +188,8 @@ def build_config(args) -> tuple:
     mav, clock = _apply_dialect(args, mav, clock)
     if args.listen_port is not None:
         mav = replace(mav, listen_port=args.listen_port)
+    if args.listen_host is not None:
+        mav = replace(mav, listen_host=args.listen_host)
     if args.controller_address is not None:
         mav = replace(mav, controller_address=args.controller_address)
     if args.gcs_address is not None:
@@ -219,8 +224,9 @@ def _check_addresses(mav, args) -> None:
     """UsageError naming the flag, or the file and the key, of an unusable controller or GCS address."""
     from vehicle_interface.transport import parse_address
     source = args.config or "the packaged plant.yaml"
-    for key, flag in (("controller_address", "--controller-address"), ("gcs_address", "--gcs-address")):
-        where = flag if getattr(args, key) is not None else f"{source}: mavlink.{key}"
+    for key, flag in (("controller_address", "--controller-address"), ("gcs_address", "--gcs-address"),
+                      ("controller_source_address", None)):
+        where = flag if flag is not None and getattr(args, key) is not None else f"{source}: mavlink.{key}"
         try:
             if parse_address(getattr(mav, key)) is None and key == "controller_address":
                 raise ValueError("the controller address cannot be 'none'")
@@ -282,7 +288,8 @@ def run_main(argv) -> int:
     from .process import PlantProcess, RunOptions, lockstep_spin_wait_s
     from vehicle_interface.transport import TransportError, UdpTransport
     try:
-        transport = UdpTransport(cfg.mavlink.listen_port, "0.0.0.0", spin_wait_s=lockstep_spin_wait_s(cfg.clock))
+        transport = UdpTransport(cfg.mavlink.listen_port, cfg.mavlink.listen_host,
+                                 spin_wait_s=lockstep_spin_wait_s(cfg.clock))
         # with a key: setpoints and commands only signed with it; a GCS without the key may read (docs/protocol.md)
         transport = signed(transport, key, accept_unsigned=GCS_READ_ONLY_MSG_IDS)
     except TransportError as exc:
