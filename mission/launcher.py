@@ -292,16 +292,26 @@ def _make_run_dir(run: Path, plan) -> None:
                                f"{getattr(exc, 'strerror', None) or exc}") from None
 
 
+def _peers(interpose, plant_port: int, ctrl_port: int, run: Path) -> tuple:
+    """("HOST:PORT" the plant sends to, the one the controller sends to): each other's, or interpose's."""
+    if interpose is None:
+        return f"127.0.0.1:{ctrl_port}", f"127.0.0.1:{plant_port}"
+    return interpose(plant_port, ctrl_port, run)
+
+
 def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lockstep", wind: str | None = None,
                     coupling: str | None = None, seed: int = 1, run_dir: str | None = None,
                     plant_config: str | None = None, controller_config: str | None = None,
                     timeout_s: float | None = None, progress=None, lockstep_wait: str = "auto",
                     adaptation: str | None = None, activation: str | None = None,
-                    tlog_frames: bool = False, flight_progress=None) -> dict:
+                    tlog_frames: bool = False, flight_progress=None, interpose=None) -> dict:
     """Fly `mission` with the two processes; returns {'experiment', 'controller', 'iae', 'logs', 'wall_time_s',
     'placement'} and, when SF-iDOBC's weights keep growing, 'baseline_iae' (SF-DOBC, same seed, in-process).
     `lockstep_wait`: see placement(); `adaptation`, `activation`: replace the controller config's (None: kept);
-    `tlog_frames`: sitl-plant --tlog-frames; `flight_progress`: a stream for the progress line (None: none)."""
+    `tlog_frames`: sitl-plant --tlog-frames; `flight_progress`: a stream for the progress line (None: none);
+    `interpose(plant_port, controller_port, run)`: called before the processes start, returns the addresses
+    ("HOST:PORT") the plant and the controller send to instead of each other's (a relay between them,
+    benchmarks/faultnet.py); None: they talk directly."""
     where = placement(clock, lockstep_wait)
     t0 = time.monotonic() - process_age_s()            # the command's wall time includes its own start-up
     mission_path = resolve_mission_path(mission)
@@ -331,12 +341,13 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
     plant_port, ctrl_port = free_udp_port(), free_udp_port()
     while ctrl_port == plant_port:
         ctrl_port = free_udp_port()
+    plant_peer, ctrl_peer = _peers(interpose, plant_port, ctrl_port, run)
     x, y, z = plan.start_pos_m
     plant_args = ["sitl_plant.cli", "--seed", str(seed), "--wind", plant_cfg.wind.turbulence,
                   "--coupling", plant_cfg.coupling, "--clock", clock,
                   "--start-ned", f"{x!r},{-y!r},{-z!r}", "--start-yaw-deg", repr(-math.degrees(plan.start_yaw_rad)),
                   "--duration-s", repr(plan.duration_s), "--listen-port", str(plant_port),
-                  "--controller-address", f"127.0.0.1:{ctrl_port}", "--log-dir", str(run / "plant"),
+                  "--controller-address", plant_peer, "--log-dir", str(run / "plant"),
                   "--spin-wait-wall-s", repr(plant_spin_s),
                   "--give-up-after-wall-s", repr(plant_cfg.clock.give_up_after_wall_s)]   # fly: both clocks give up
     if tlog_frames:
@@ -344,7 +355,7 @@ def fly_two_process(mission: str, controller: str = "SF-iDOBC", clock: str = "lo
     if plant_config:
         plant_args += ["--config", plant_config]
     ctrl_cli = ["offboard_ctrl.cli", "--mission", str(mission_path), "--controller", controller,
-                "--listen-port", str(ctrl_port), "--vehicle-address", f"127.0.0.1:{plant_port}",
+                "--listen-port", str(ctrl_port), "--vehicle-address", ctrl_peer,
                 "--log-dir", str(run / "controller"), "--nominal-rate-hz", repr(plant_cfg.frame_rate_hz),
                 "--spin-wait-wall-s", repr(where.spin_wait_s), *ctrl_args]
     ctrl_cli += [arg for flag, v in (("--adaptation", adaptation), ("--activation", activation)) if v
