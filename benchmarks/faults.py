@@ -62,6 +62,7 @@ class Case:
 
 def cases(quick: bool) -> list:
     full = [Case("clean", "clean"),
+            Case("clean repeat", "clean-repeat"),        # the realtime noise floor of IAE: same seed, again
             Case("relay no fault", "relay"),
             Case("flood at plant port", "flood", target="plant"),
             Case("flood at controller port", "flood", target="controller"),
@@ -169,8 +170,8 @@ def fly_case(case: Case, out: Path, args) -> dict:
     error = None
     t0 = time.monotonic()
     try:
-        fly_two_process(str(mission), args.controller, "realtime", args.wind, None, args.seed, str(run),
-                        str(plant_yaml), timeout_s=60.0 + 3.0 * args.duration_s,
+        fly_two_process(str(mission), controller=args.controller, clock="realtime", wind=args.wind, seed=args.seed,
+                        run_dir=str(run), plant_config=str(plant_yaml), timeout_s=60.0 + 3.0 * args.duration_s,
                         interpose=make_interpose(case, helpers, gcs_port, frame_us, args.seed))
     except LaunchError as exc:
         error = str(exc).splitlines()[0]
@@ -194,17 +195,27 @@ REJECT_WORDS = ("ignored", "reject", "malformed", "foreign", "stale", "unsigned"
                 "refused", "dropped", "oversized", "pinned", "wrong", "replay")
 
 
-def rejections(summary: dict, prefix: str = "") -> dict:
-    """Every nonzero count in a summary whose key path names a rejection (REJECT_WORDS): {path: count}."""
+STALE_WORDS = ("stale", "too_old", "late", "expired", "aged")
+HOLD_WORDS = ("hold", "failsafe")
+
+
+def counts(summary: dict, words, prefix: str = "") -> dict:
+    """Every nonzero number in a summary (outside its `run` echo of the config) whose key path contains one of
+    `words`: {path: value}. So the figures follow whatever the processes count, under today's names or new ones."""
     out = {}
     for k, v in summary.items():
         path = f"{prefix}{k}"
+        if path == "run":
+            continue
         if isinstance(v, dict):
-            out.update(rejections(v, path + "."))
-        elif isinstance(v, (int, float)) and not isinstance(v, bool) and v and \
-                any(w in path.lower() for w in REJECT_WORDS):
+            out.update(counts(v, words, path + "."))
+        elif isinstance(v, (int, float)) and not isinstance(v, bool) and v and any(w in path.lower() for w in words):
             out[path] = v
     return out
+
+
+def rejections(summary: dict) -> dict:
+    return counts(summary, REJECT_WORDS)
 
 
 def analyse(run: Path, mission: Path, frame_us: int) -> dict:
@@ -242,13 +253,14 @@ def outcome(res: dict) -> str:
     """completed | hold/failsafe | flipped | crashed | the plant's exit reason, from the logs (not the exit code)."""
     plant = res["plant"]
     reason = str(plant.get("exit_reason", "no summary"))
+    said = f"{reason} {plant.get('end_state', '')}".lower()
     tds = plant.get("touchdowns") or []
-    if any(isinstance(td, dict) and td.get("crash") for td in tds) or "crash" in reason:
+    if any(isinstance(td, dict) and td.get("crash") for td in tds) or "crash" in said:
         return "crashed"
     tilt = res.get("tilt_max_deg")
     if tilt is not None and not tilt <= FLIP_TILT_DEG:
         return "flipped"
-    if (plant.get("failsafe") or {}).get("entries") or "hold" in reason or "failsafe" in reason:
+    if counts(plant, HOLD_WORDS) or "hold" in said or "failsafe" in said:
         return "hold/failsafe"
     if reason == "duration" and res["controller"].get("exit_reason") == "mission complete":
         return "completed"
@@ -283,7 +295,7 @@ def target(res: dict, clean: dict) -> str:
         n = res["forged_frames_answered"]
         return f"{'PASS' if n == 0 else 'FAIL'}: no forged frame used ({n} answered)"
     if kind == "relay" and res["case"].startswith("delay 50"):
-        refused = sum(v for k, v in rejections(res["plant"]).items() if "stale" in k.lower())
+        refused = sum(counts(res["plant"], STALE_WORDS).values())
         held = outcome(res) == "hold/failsafe"
         ok = refused > 0 and held
         return f"{'PASS' if ok else 'FAIL'}: stale refused ({refused}) and held ({outcome(res)})"
