@@ -17,7 +17,8 @@
   frames a time_usec half a frame off the vehicle's frame grid.
 
 Each runs in-process (`stop`: a threading.Event) or as a process: `python benchmarks/faultnet.py relay|flood|
-forge-setpoints|forge-telemetry ...` (SIGTERM ends it; `--stats FILE` writes its counters as JSON then).
+forge-setpoints|forge-telemetry ...` (SIGTERM ends it, so does its parent's end; `--stats FILE` writes its
+counters as JSON then).
 """
 from __future__ import annotations
 
@@ -366,11 +367,19 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _stop_when_orphaned(stop: threading.Event, parent: int) -> None:
+    """A flood must not outlive the benchmark that started it (killed, it cannot send SIGTERM)."""
+    while not stop.wait(0.5):
+        if os.getppid() != parent:
+            stop.set()
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())
+    threading.Thread(target=_stop_when_orphaned, args=(stop, os.getppid()), daemon=True).start()
     try:
         if args.role == "relay":
             relay = Relay(args.peer_a, args.peer_b, _faults(args), _faults(args), args.seed, args.port_a, args.port_b)

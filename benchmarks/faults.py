@@ -195,7 +195,7 @@ REJECT_WORDS = ("ignored", "reject", "malformed", "foreign", "stale", "unsigned"
                 "refused", "dropped", "oversized", "pinned", "wrong", "replay")
 
 
-STALE_WORDS = ("stale", "too_old", "late", "expired", "aged")
+STALE_WORDS = ("stale", "too_old", "too_late", "expired", "aged")    # not "late": latency_ms
 HOLD_WORDS = ("hold", "failsafe")
 
 
@@ -250,7 +250,8 @@ def analyse(run: Path, mission: Path, frame_us: int) -> dict:
 # -- verdicts and the table --------------------------------------------------------------------------------------
 
 def outcome(res: dict) -> str:
-    """completed | hold/failsafe | flipped | crashed | the plant's exit reason, from the logs (not the exit code)."""
+    """crashed | flipped | hold/failsafe | completed (the plant ran its duration) | the plant's exit reason, from
+    the logs (not the exit codes)."""
     plant = res["plant"]
     reason = str(plant.get("exit_reason", "no summary"))
     said = f"{reason} {plant.get('end_state', '')}".lower()
@@ -262,7 +263,7 @@ def outcome(res: dict) -> str:
         return "flipped"
     if counts(plant, HOLD_WORDS) or "hold" in said or "failsafe" in said:
         return "hold/failsafe"
-    if reason == "duration" and res["controller"].get("exit_reason") == "mission complete":
+    if reason == "duration":             # the controller may see the vehicle's end of run before its last frame
         return "completed"
     return reason
 
