@@ -1,7 +1,7 @@
 """Flight logs on disk: write an in-process Flight the way the two processes write theirs, and read both.
 
 One flight = one directory holding (gzip-compressed, vehicle_interface.logformat; the readers also take the
-uncompressed groundtruth.csv / controller.csv of older runs)
+uncompressed groundtruth.csv / controller.csv of older or killed runs, and drop a cut last row with a warning)
     groundtruth.csv.gz  header sitl_plant.groundtruth.COLUMNS, one row per frame plus the final state, numbers
                       as '%.17g' (what sitl_plant.logs.GroundTruthLog writes: they reload exactly);
     controller.csv.gz time_s, then what is known per channel: the in-process writer has ||Theta|| of
@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,7 @@ from vehicle_interface.waypoints import MissionPlan, load_mission
 from offboard_ctrl.process import CONTROLLER_FILE
 from sitl_plant.groundtruth import COLUMNS
 from sitl_plant.logs import GROUNDTRUTH_FILE
-from vehicle_interface.logformat import open_log, open_log_read, row_format
+from vehicle_interface.logformat import open_log, read_log_lines, row_format
 
 GROUNDTRUTH = GROUNDTRUTH_FILE                  # groundtruth.csv.gz
 CONTROLLER = CONTROLLER_FILE                    # controller.csv.gz
@@ -110,26 +111,34 @@ def _find_one(directory, name: str) -> Path | None:
     return found[0] if found else None
 
 
-def read_csv(path) -> dict:
-    """A numeric CSV with a header line (plain, or gzip when the name ends in .gz) -> {column: float64 array}."""
+def read_csv(path, warn=None) -> dict:
+    """A numeric CSV with a header line (plain, or gzip when the name ends in .gz; the plain file beside a '.gz'
+    when a killed run left it) -> {column: float64 array}. A cut last row (kill, full disk) or a truncated gzip
+    stream is dropped, said once through `warn` (default: a line on stderr)."""
     path = Path(path)
     try:
-        with open_log_read(path) as fh:
-            header = fh.readline().strip()
-    except (OSError, EOFError) as exc:       # gzip.BadGzipFile is an OSError
+        lines, warning = read_log_lines(path)
+    except (OSError, EOFError) as exc:
         raise LogError(f"{path}: cannot read: {exc}") from None
+    if warning:
+        (warn or _say)(warning)
+    header = lines[0].strip() if lines else ""
     if not header:
         raise LogError(f"{path}: empty file")
     names = header.split(",")
     try:
-        arr = np.loadtxt(path, delimiter=",", skiprows=1, dtype=float, ndmin=2)
-    except (ValueError, OSError, EOFError) as exc:
+        arr = np.loadtxt(lines[1:], delimiter=",", dtype=float, ndmin=2) if len(lines) > 1 else np.empty((0, 0))
+    except ValueError as exc:
         raise LogError(f"{path}: not a numeric CSV: {exc}") from None
     if arr.size == 0:
         arr = np.empty((0, len(names)))
     if arr.shape[1] != len(names):
         raise LogError(f"{path}: {arr.shape[1]} columns in the rows, {len(names)} in the header")
     return {name: arr[:, i].copy() for i, name in enumerate(names)}
+
+
+def _say(text: str) -> None:
+    print(f"warning: {text}", file=sys.stderr)
 
 
 def read_groundtruth(directory) -> dict:

@@ -126,7 +126,7 @@ def test_two_process_logs_are_read_by_header(compared, tmp_path):
                                                                                            "theta_norm")] \
         + ["held", "guarded", "u_roll", "u_pitch", "u_yaw", "u_thrust"]
     rows = [[0.002 * k, 2000 * k] + [0.1 * k] * 12 + [0, 0, 0.0, 0.0, 0.0, 0.5] for k in range(5)]
-    (run / "ctrl" / "controller.csv").write_text(",".join(cols) + "\n" + "\n".join(",".join(map(repr, r)) for r in rows))
+    (run / "ctrl" / "controller.csv").write_text(",".join(cols) + "\n" + "".join(",".join(map(repr, r)) + "\n" for r in rows))
     (run / "ctrl" / "summary.json").write_text('{"controller": "SF-iDOBC", "mission": "square", "exit_code": 0}')
     gt = read_groundtruth(run)
     assert list(gt) == list(COLUMNS) and all(np.array_equal(gt[c], src[c]) for c in COLUMNS)
