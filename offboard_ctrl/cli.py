@@ -31,6 +31,7 @@ from .kinds import ControllerKind
 from .selection import add_rbf_arguments, controller_arg, is_builtin, make_controller
 from .links import SitlActuatorLink
 from .process import EXIT_USAGE, ControllerProcess, LoopOptions, RunLog
+from vehicle_interface.logformat import LogWriteError
 from vehicle_interface.mission_files import resolve_mission
 from vehicle_interface.waypoints import MissionError
 
@@ -172,6 +173,9 @@ def setup(args):
     except OSError as exc:
         transport.close()
         raise UsageError(f"cannot create log directory: {exc}") from None
+    except LogWriteError as exc:
+        transport.close()
+        raise UsageError(str(exc)) from None
     options = LoopOptions(listen_port=transport.address[1], stale_after_s=cfg.guard.stale_after_s,
                           peer_timeout_s=args.peer_timeout_s, spin_wait_s=args.spin_wait_wall_s)
     return ControllerProcess(link, controller, plan, log, options)

@@ -5,12 +5,14 @@ once and sends the setpoint stamped with the frame's time_usec; a re-sent frame 
 older frame is counted and ignored. Non-finite telemetry or control output holds the hover setpoint (warned);
 no new frame for guard.stale_after_s warns; no telemetry for peer_timeout_s exits 3; the mission's end, the
 vehicle's end of run (link.vehicle_ended: HEARTBEAT MAV_STATE_POWEROFF) or SIGINT/SIGTERM exit 0 with the logs
-flushed. Wall-clock bookkeeping only, the clock injectable for tests;
+flushed; a log that cannot be written exits 74 (one line naming the file). Rows are flushed every
+logformat.FLUSH_PERIOD_S of the frames' time, summary.json rewritten at start and each simulated second
+("complete": false) and at the end. Wall-clock bookkeeping only, the clock injectable for tests;
 the rules are specified in docs/protocol.md.
 """
 from __future__ import annotations
 
-import json
+import dataclasses
 import math
 import os
 import sys
@@ -19,7 +21,7 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
 
-from vehicle_interface.logformat import open_log, row_format, to_float32
+from vehicle_interface.logformat import FLUSH_PERIOD_S, JsonFile, LogWriteError, open_log, row_format, to_float32
 
 from .codec import MISSION_STATE_COMPLETE, SEVERITY_INFO, SEVERITY_WARNING
 from .controllers import CHANNELS, FeedbackLinearizingController, Reference
@@ -30,6 +32,7 @@ from vehicle_interface.waypoints import MissionPlan
 EXIT_OK = 0
 EXIT_USAGE = 2
 EXIT_DEAD_PEER = 3
+EXIT_LOG_ERROR = 74          # sysexits.h EX_IOERR: a log could not be written (full disk, I/O error)
 
 MONITOR_KEYS = ("d_hat", "v_nn", "theta_norm")
 CONTROLLER_FILE = "controller.csv.gz"
@@ -49,13 +52,20 @@ class LoopOptions:
 
 
 class RunLog:
-    """controller.csv.gz (one row per answered frame, buffered, gzip) and summary.json, in `log_dir`. Numbers by
-    vehicle_interface.logformat: time %.17g, the monitor (d_hat, v_nn, theta_norm) as diagnostics (6 significant
-    digits), the controls sent exactly as the float32 the wire carries."""
+    """controller.csv.gz (one row per answered frame, buffered, flushed each FLUSH_PERIOD_S of the frames' time,
+    gzip at close) and summary.json (atomic), in `log_dir`. Numbers by vehicle_interface.logformat: time %.17g,
+    the monitor (d_hat, v_nn, theta_norm) as diagnostics (6 significant digits), the controls sent exactly as the
+    float32 the wire carries. Write errors raise LogWriteError; `errors` keeps their messages for the summary."""
+
+    FLUSH_US = int(round(FLUSH_PERIOD_S * 1e6))
 
     def __init__(self, log_dir: Path):
         self.dir = Path(log_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
+        self.summary_path = self.dir / "summary.json"
+        self._summary = JsonFile(self.summary_path, indent=2, sort_keys=True)
+        self.errors = []
+        self._next_flush_usec = self.FLUSH_US
         self._csv = open_log(self.dir / CONTROLLER_FILE)
         cols = ["time_s", "time_usec"] + [f"{ch}_{k}" for ch in CHANNELS for k in MONITOR_KEYS] \
             + ["held", "guarded", "u_roll", "u_pitch", "u_yaw", "u_thrust"]
@@ -73,14 +83,23 @@ class RunLog:
             monitor = self._nan_monitor
         # one %-format (vehicle_interface.logformat; %g converts numpy scalars too), %d of a bool is 0/1
         self._csv.write(self._fmt % (time_usec * 1e-6, time_usec, *monitor, held, guarded, *to_float32(controls[:4])))
-
-    def close(self, summary: dict) -> None:
-        if not self._csv.closed:
+        if time_usec >= self._next_flush_usec:
+            self._next_flush_usec = time_usec + self.FLUSH_US
             self._csv.flush()
-            self._csv.close()
-        tmp = self.dir / "summary.json.tmp"
-        tmp.write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-        os.replace(tmp, self.dir / "summary.json")
+
+    def write_summary(self, summary: dict, complete: bool = False, wait: bool = True) -> None:
+        """summary.json (temporary file + rename) with "complete" and "log_errors" added; `wait` False: on the
+        JsonFile's writer thread (a failure raises at the next summary)."""
+        data = dict(summary, complete=complete and not self.errors, log_errors=list(self.errors))
+        (self._summary.write if wait else self._summary.post)(data)
+
+    def check_summary(self) -> None:
+        """LogWriteError if the last summary written on the thread failed."""
+        self._summary.check()
+
+    def close(self) -> None:
+        """Flush and close controller.csv(.gz); LogWriteError if that fails."""
+        self._csv.close()
 
 
 class MissionProgress:
@@ -137,7 +156,9 @@ class ControllerProcess:
         self._seen_messages = self.link.telemetry_messages
         self._stale_warned = False
         self._cpu0 = os.times()
+        self._next_summary_usec = 1_000_000
         try:
+            self.log.write_summary(self.summary())
             while self.exit_code is None:
                 wait_s = self._housekeeping(self.clock())
                 if self.exit_code is not None:
@@ -146,6 +167,10 @@ class ControllerProcess:
                     self._on_frame(meas)                               # step, encode, send
                     if self.exit_code is not None:
                         break
+        except LogWriteError as exc:
+            self._log_error(exc)
+            self._finish(EXIT_LOG_ERROR, f"log error: {exc}")
+            return self.exit_code
         except BaseException as exc:                                   # still write the logs
             self._finish(1, f"error: {type(exc).__name__}: {exc}")
             raise
@@ -193,6 +218,9 @@ class ControllerProcess:
         if sp.held:
             self._warn("held", f"holding hover at t={t_s:.3f}: {sp.reason}")
         self.log.row(t, self.controller.log_values(), sp.held, sp.guarded, controls)
+        if t >= self._next_summary_usec:                               # sent already: off the critical path
+            self._next_summary_usec = t + 1_000_000
+            self.log.write_summary(self.summary(), wait=False)
         self._mission(t, meas, index)
 
     def _mission(self, t: int, meas: Measurement, index: int) -> None:
@@ -295,8 +323,29 @@ class ControllerProcess:
             "link": self.link.stats(),
             "lockstep_wait": {"spin_wait_s": self.opt.spin_wait_s,
                               "cpus": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None},
+            "options": dataclasses.asdict(self.opt),
+            "mission_duration_s": self.plan.duration_s,
         }
 
+    def _log_error(self, exc: LogWriteError) -> None:
+        if str(exc) not in self.log.errors:
+            self.log.errors.append(str(exc))
+            self._say(str(exc))
+
     def _finish(self, code: int, reason: str) -> None:
+        """Close the CSV, then the final summary.json ("complete": true unless a log write failed: then the exit
+        code becomes EXIT_LOG_ERROR if it was 0)."""
         self.exit_code, self.exit_reason = code, reason
-        self.log.close(self.summary())
+        for close in (self.log.close, self.log.check_summary):
+            try:
+                close()
+            except LogWriteError as exc:
+                self._log_error(exc)
+        if self.log.errors and self.exit_code == EXIT_OK:
+            self.exit_code, self.exit_reason = EXIT_LOG_ERROR, f"log error: {self.log.errors[0]}"
+        try:
+            self.log.write_summary(self.summary(), complete=True)
+        except LogWriteError as exc:
+            self._log_error(exc)
+            if self.exit_code == EXIT_OK:
+                self.exit_code = EXIT_LOG_ERROR

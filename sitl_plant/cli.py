@@ -263,6 +263,7 @@ def run_main(argv) -> int:
         return EXIT_USAGE
     from .process import PlantProcess, RunOptions, lockstep_spin_wait_s
     from vehicle_interface.transport import TransportError, UdpTransport
+    from vehicle_interface.logformat import LogWriteError
     try:
         transport = UdpTransport(cfg.mavlink.listen_port, "0.0.0.0", spin_wait_s=lockstep_spin_wait_s(cfg.clock))
     except TransportError as exc:
@@ -275,13 +276,13 @@ def run_main(argv) -> int:
                           tlog_frames=args.tlog_frames)
         try:
             proc = PlantProcess(cfg, vehicle, opts, transport)
-        except (TransportError, OSError) as exc:
+        except (TransportError, OSError, LogWriteError) as exc:
             print(f"sitl-plant: {exc}", file=sys.stderr)
             return EXIT_USAGE
         gc.collect()
         gc.freeze()     # start-up objects out of the collector: no full collection lands inside a frame
         code = proc.run()
-        for name, path in proc.log_paths.items():
+        for name, path in proc.log_paths.items() if not proc.log_errors else ():
             print(f"{name}: {path}")
         sys.stdout.flush()
         return code

@@ -2,12 +2,13 @@
 
 GroundTruthLog writes sitl_plant.groundtruth.COLUMNS as %.17g (every float64 reloads exactly), gzip-compressed
 (vehicle_interface.logformat); TlogWriter writes each MAVLink message as an 8-byte big-endian microsecond stamp
-(simulated time by default) + its raw bytes (MAVProxy/QGC tlog); StatusFile keeps one line of progress (simulated
-and wall seconds) for a supervisor; write_json writes a summary dict. No clock decisions and no MAVLink here.
+(simulated time by default) + its raw bytes (MAVProxy/QGC tlog); both buffer until flush() (the process flushes
+them every logformat.flush_every_frames) and raise logformat.LogWriteError naming the file on a write error.
+StatusFile keeps one line of progress (simulated and wall seconds) for a supervisor (summary.json:
+logformat.JsonFile). No clock decisions and no MAVLink here.
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import struct
@@ -38,9 +39,11 @@ class GroundTruthLog:
         self._f.write(self._fmt % row)
         self.rows += 1
 
+    def flush(self):
+        self._f.flush()
+
     def close(self):
-        if not self._f.closed:
-            self._f.close()
+        self._f.close()
 
 
 class TlogWriter:
@@ -52,7 +55,7 @@ class TlogWriter:
     def __init__(self, path: Path, now_us=None):
         self.path = path
         self.now_us = now_us if now_us is not None else wall_us
-        self._f = open(path, "wb", buffering=1 << 20)
+        self._f = open_log(path, binary=True)
         self.messages = 0
 
     def write(self, data: bytes, t_us: int):
@@ -65,9 +68,11 @@ class TlogWriter:
         self._f.write(ts + first + ts + second)
         self.messages += 2
 
+    def flush(self):
+        self._f.flush()
+
     def close(self):
-        if not self._f.closed:
-            self._f.close()
+        self._f.close()
 
 
 class StatusFile:
@@ -107,12 +112,6 @@ def wall_us() -> int:
 def sim_stamp_us(plant, epoch_us: int):
     """A tlog clock in simulated time: epoch_us (the wall clock at start) + the plant's simulated time_us."""
     return lambda: epoch_us + plant.time_us
-
-
-def write_json(path: Path, data: dict):
-    with open(path, "w") as f:
-        json.dump(data, f, indent=2)
-        f.write("\n")
 
 
 def latency_ms(latencies) -> dict:

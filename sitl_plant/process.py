@@ -3,8 +3,11 @@
 Lockstep, per frame k: sense (once) -> encode -> send with the streams due -> write frame k-1's ground-truth
 row -> await the setpoint stamped t_k -> apply -> row -> step: mission.inprocess.fly()'s order, so the
 two-process ground truth equals the in-process one bit for bit. Realtime: the same frames paced by the wall
-clock after a handshake on frame 0, the latest valid setpoint held, the failsafe after a silence. `run()`
-returns the exit code (0, or 3 after giving up); logs are flushed on every exit. Spec: docs/protocol.md.
+clock after a handshake on frame 0, the latest valid setpoint held, the failsafe after a silence. The logs are
+flushed every logformat.flush_every_frames frames (0.1 s simulated; in lockstep while the controller computes) and
+summary.json rewritten with the status each simulated second ("complete": false until the end). `run()` returns
+the exit code (0, 3 after giving up, 74 when a log cannot be written: one line naming the file on stderr, the
+other logs flushed); logs are flushed on every exit. Spec: docs/protocol.md.
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ from pathlib import Path
 from pymavlink.dialects.v20 import common as mavlink
 
 from vehicle_interface.actuators import ActuatorSetpoint
+from vehicle_interface.logformat import JsonFile, LogWriteError, flush_every_frames
 from vehicle_interface.transport import Transport
 
 from . import codec as mc
@@ -29,12 +33,13 @@ from .dynamics import VehicleParams, hover_state
 from .groundtruth import groundtruth_row
 from .link import PlantLink
 from .logs import (GROUNDTRUTH_FILE, STATUS_FILE, TLOG_FILE, GroundTruthLog, StatusFile, TlogWriter, latency_ms,
-                   sim_stamp_us, wall_us, write_json)
+                   sim_stamp_us, wall_us)
 from .plant import PlantSim
 from .telemetry import fields_from_sensors
 
 EXIT_OK = 0
 EXIT_GAVE_UP = 3
+EXIT_LOG_ERROR = 74          # sysexits.h EX_IOERR: a log could not be written (full disk, I/O error)
 
 
 @dataclass
@@ -79,10 +84,12 @@ class PlantProcess:
         self.gt = GroundTruthLog(self.log_dir / GROUNDTRUTH_FILE)
         self.status = StatusFile(self.log_dir / STATUS_FILE)
         self.status_every_frames = max(1, int(round(cfg.frame_rate_hz)))       # a status line per simulated second
+        self.flush_every_frames = flush_every_frames(cfg.frame_rate_hz)          # logs out every 0.1 s simulated
         self._t0 = time.monotonic()
         self.tlog = TlogWriter(self.log_dir / TLOG_FILE,
                                wall_us if opts.tlog_wall_clock else sim_stamp_us(self.plant, wall_us()))
         self.summary_path = self.log_dir / "summary.json"
+        self.summary_file = JsonFile(self.summary_path, indent=2)
         self.link = PlantLink(cfg, transport, self.codec, self.tlog, self, tlog_frames=opts.tlog_frames)
         self.clock = PlantClock(cfg.clock, self.link, self.plant, vehicle, self.frame_us, self._say,
                                 lambda: self._stop_signal is not None, self.set_armed,
@@ -91,6 +98,7 @@ class PlantProcess:
         self.frames = 0
         self.step_wall_s = 0.0
         self.exit_reason = "running"
+        self.log_errors = []                     # the one-line messages of failed log writes, in order
 
     # -- what the link reports and acts on -------------------------------------------------------------------------
 
@@ -120,19 +128,40 @@ class PlantProcess:
         if threading.current_thread() is threading.main_thread():     # signals can only be caught there
             old = {s: signal.signal(s, self.request_stop) for s in (signal.SIGINT, signal.SIGTERM)}
         t0 = self._t0 = time.monotonic()
-        self.write_status()
         code = EXIT_OK
         try:
-            code = self._run_lockstep() if self.cfg.clock.mode == "lockstep" else self._run_realtime()
-        except BaseException as exc:
-            self.exit_reason = f"error: {type(exc).__name__}: {exc}"
-            raise
+            try:
+                self.write_status()
+                self.summary_file.write(self.summary(None, final=False))
+                code = self._run_lockstep() if self.cfg.clock.mode == "lockstep" else self._run_realtime()
+            except LogWriteError as exc:
+                code = self._log_failed(exc)
+            except BaseException as exc:
+                self.exit_reason = f"error: {type(exc).__name__}: {exc}"
+                raise
         finally:
             self.wall_s = time.monotonic() - t0
-            self._close(code)
+            code = self._close(code)
             for s, h in old.items():
                 signal.signal(s, h)
         return code
+
+    def _log_failed(self, exc: LogWriteError) -> int:
+        """A log write failed: say so in one line, tell the controller the run ends, exit EXIT_LOG_ERROR."""
+        self._report_log_error(exc)
+        self.exit_reason = f"log error: {exc}"
+        try:
+            self.link.send_end_of_run(f"sim ended t={self.plant.time_s:.2f}s: log error")
+        except LogWriteError as again:                   # the tlog records it: it may be the failed log
+            self._report_log_error(again)
+        except OSError:
+            pass
+        return EXIT_LOG_ERROR
+
+    def _report_log_error(self, exc) -> None:
+        if str(exc) not in self.log_errors:
+            self.log_errors.append(str(exc))
+            self._say(str(exc))
 
     def _run_lockstep(self) -> int:
         plant, codec, link, clock, n = self.plant, self.codec, self.link, self.clock, self.n_frames
@@ -140,7 +169,8 @@ class PlantProcess:
         gt_write = self.gt.write
         row = None
         k = 0
-        status_every = next_status = self.status_every_frames
+        next_status = self.status_every_frames
+        flush_every = next_flush = self.flush_every_frames
         try:
             while self._stop_signal is None and (n is None or k < n):
                 fields = fields_from_sensors(plant.sensors())        # sense (once per frame)
@@ -149,6 +179,9 @@ class PlantProcess:
                 if row is not None:                                  # the previous frame's row, written while
                     gt_write(row)                                    # the controller computes this answer
                     row = None
+                if k >= next_flush:                                  # logs out, also while it computes
+                    next_flush += flush_every
+                    next_status = self._flush_and_report(k, next_status)
                 controls = clock.await_answer(fields.time_usec, frame)   # receive, decode
                 if controls is None:
                     break
@@ -159,13 +192,10 @@ class PlantProcess:
                 plant.step_frame()
                 self.step_wall_s += perf() - t
                 k += 1
-                if k >= next_status:
-                    next_status += status_every
-                    self.write_status()
         finally:                                                     # an exception loses no row either
+            self.frames = k
             if row is not None:
                 gt_write(row)
-            self.frames = k
         return self._end(self._stop_signal is not None)
 
     def _run_realtime(self) -> int:
@@ -186,7 +216,8 @@ class PlantProcess:
         clock.last_valid_sim_us = plant.time_us
         t0 = mono()
         k = 0
-        status_every = next_status = self.status_every_frames
+        next_status = self.status_every_frames
+        flush_every = next_flush = self.flush_every_frames
         while self._stop_signal is None and (n is None or k < n):
             deadline = t0 + k * period
             clock.serve_until(deadline)                          # receive, decode (until the frame is due)
@@ -210,9 +241,9 @@ class PlantProcess:
             plant.step_frame()
             self.step_wall_s += perf() - t
             k += 1
-            if k >= next_status:
-                next_status += status_every
-                self.write_status()
+            if k >= next_flush:
+                next_flush += flush_every
+                next_status = self._flush_and_report(k, next_status)
         self.frames = k
         stopped = self._stop_signal is not None
         if not stopped:
@@ -245,18 +276,46 @@ class PlantProcess:
 
     def write_status(self):
         """The status file's line: simulated time and wall seconds since run() began."""
-        self.status.write(self.plant.time_s, time.monotonic() - self._t0)
+        try:
+            self.status.write(self.plant.time_s, time.monotonic() - self._t0)
+        except OSError as exc:
+            raise LogWriteError(self.status.path, exc) from None
+
+    def flush_logs(self):
+        """Ground truth and tlog out to their files (one write each); LogWriteError on failure."""
+        self.gt.flush()
+        self.tlog.flush()
+
+    def _flush_and_report(self, k: int, next_status: int) -> int:
+        """Logs out at frame k; from frame next_status on also the status line and the interim summary; returns
+        the frame of the next status."""
+        self.flush_logs()
+        if k >= next_status:
+            next_status += self.status_every_frames
+            self.frames = k
+            self.write_progress()
+        return next_status
+
+    def write_progress(self):
+        """The status line and the interim summary.json ("complete": false, latencies left for the end), the
+        latter written on the JsonFile's thread."""
+        self.write_status()
+        self.summary_file.post(self.summary(None, final=False))
 
     def _say(self, text: str):
         print(f"sitl-plant: {text}", file=self.err, flush=True)
 
-    def summary(self, code: int) -> dict:
-        wall = getattr(self, "wall_s", 0.0)
+    def summary(self, code: int | None, final: bool = True) -> dict:
+        """summary.json: `final` False while flying (complete false, no latency statistics: they sort every
+        latency); final and no log error: complete true."""
+        wall = getattr(self, "wall_s", 0.0) if final else time.monotonic() - self._t0
         sim = self.plant.time_s
         cfg, link, clock = self.cfg, self.link, self.clock
         io_s = max(wall - clock.wait_wall_s - self.step_wall_s, 0.0)
         address = self.transport.address
         return {
+            "complete": final and not self.log_errors,
+            "log_errors": list(self.log_errors),
             "exit_reason": self.exit_reason,
             "exit_code": code,
             "signal": self._stop_signal if self._stop_signal not in (None, -1) else None,
@@ -278,7 +337,7 @@ class PlantProcess:
             "lockstep_wait": {"spin_wait_wall_s": getattr(self.transport, "spin_wait_s", 0.0),
                               "answers_while_polling": getattr(self.transport, "spin_hits", 0),
                               "cpus": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None},
-            "latency_ms": latency_ms(clock.latencies),
+            "latency_ms": latency_ms(clock.latencies) if final else None,
             "missed_frames": clock.missed_frames if cfg.clock.mode == "realtime" else None,
             "clock_slips": clock.clock_slips,
             "failsafe": dict(clock.failsafe, active_at_exit=clock.failsafe_active),
@@ -301,11 +360,27 @@ class PlantProcess:
                     "setpoint_timeout_sim_s": cfg.clock.setpoint_timeout_sim_s},
         }
 
-    def _close(self, code: int):
-        self.gt.close()
-        self.tlog.close()
+    def _close(self, code: int) -> int:
+        """Close every log (each tried, whatever the others do), then the final summary.json; returns the exit
+        code, EXIT_LOG_ERROR if a log could not be written."""
+        for log in (self.gt, self.tlog):
+            try:
+                log.close()
+            except LogWriteError as exc:
+                self._report_log_error(exc)
         self.status.close()
-        write_json(self.summary_path, self.summary(code))
+        try:
+            self.summary_file.check()                    # an interim summary that failed to write
+        except LogWriteError as exc:
+            self._report_log_error(exc)
+        if self.log_errors and code == EXIT_OK:
+            code, self.exit_reason = EXIT_LOG_ERROR, f"log error: {self.log_errors[0]}"
+        try:
+            self.summary_file.write(self.summary(code, final=True))
+        except LogWriteError as exc:
+            self._report_log_error(exc)
+            code = EXIT_LOG_ERROR if code == EXIT_OK else code
+        return code
 
     @property
     def log_paths(self) -> dict:

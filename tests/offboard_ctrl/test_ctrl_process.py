@@ -4,6 +4,7 @@ Process tests start `python -m offboard_ctrl.cli` on a free port and always kill
 """
 from __future__ import annotations
 
+import errno
 import io
 import json
 import math
@@ -22,8 +23,8 @@ from offboard_ctrl.codec import MavlinkCodec
 from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.controllers import FeedbackLinearizingController, RbfCentres, Reference
 from offboard_ctrl.links import SitlActuatorLink
-from offboard_ctrl.process import CONTROLLER_FILE, ControllerProcess, LoopOptions, RunLog
-from vehicle_interface.logformat import open_log_read
+from offboard_ctrl.process import CONTROLLER_FILE, EXIT_LOG_ERROR, ControllerProcess, LoopOptions, RunLog
+from vehicle_interface.logformat import FLUSH_PERIOD_S, open_log_read
 from vehicle_interface.waypoints import load_mission
 from vehicle_interface.transport import MemoryTransport
 
@@ -544,3 +545,65 @@ def test_bad_vehicle_address_is_a_usage_error(text):
 def controller_csv(log_dir) -> str:
     with open_log_read(log_dir / CONTROLLER_FILE) as f:
         return f.read()
+
+
+# ---------------------------------------------------------------------------------------------------------
+# Crash-safe logs: what is on disk while the controller runs, and a full disk
+# ---------------------------------------------------------------------------------------------------------
+
+def _memory_session(tmp_path, controller_class, frames, log=None):
+    """The loop over MemoryTransport with `frames` (frame indices) queued; returns (code, stderr, log dir)."""
+    mission = tmp_path / "m.yaml"
+    mission.write_text(YAML_1S)
+    plan = load_mission(mission)
+    ctrl_t, veh_t = MemoryTransport.pair("ctrl", "vehicle")
+    veh_mav = mavlink2.MAVLink(None, 1, 1)
+    for k in frames:
+        for d in frame_datagrams(veh_mav, hover_measurement(plan, k * DT_US)):
+            veh_t.send(d)
+    log_dir = tmp_path / "logs"
+    log = log or RunLog(log_dir)
+    err = io.StringIO()
+    proc = ControllerProcess(SitlActuatorLink(ctrl_t, VEHICLE), controller_class(load_controller_config(), VEHICLE,
+                                                                                  "SF", None, 500.0),
+                             plan, log, LoopOptions(listen_port=0), stderr=err)
+    return proc.run(), err.getvalue(), log_dir
+
+
+def test_controller_rows_and_summary_are_on_disk_during_the_run(tmp_path):
+    """At each step, the rows on disk reach within FLUSH_PERIOD_S + one frame of the frame being answered, and
+    summary.json parses, complete false, from the first frame on; at the end complete true."""
+    seen = []
+    plain = tmp_path / "logs" / CONTROLLER_FILE.removesuffix(".gz")
+
+    class Watching(FeedbackLinearizingController):
+        def step(self, meas, ref):
+            rows = plain.read_text().splitlines()[1:]
+            summary = json.loads((tmp_path / "logs" / "summary.json").read_text())
+            seen.append((meas.time_usec * 1e-6, float(rows[-1].split(",")[0]) if rows else None, summary))
+            return super().step(meas, ref)
+
+    code, err, log_dir = _memory_session(tmp_path, Watching, range(501))
+    assert code == 0, err
+    final = read_summary(log_dir)
+    assert final["complete"] is True and final["log_errors"] == [] and final["frames_answered"] == 501
+    assert len(seen) == 501
+    for t, last, summary in seen:
+        assert summary["complete"] is False and summary["mission"] == "one-second"
+        assert summary["options"]["listen_port"] == 0 and summary["mission_duration_s"] == 1.0
+        if t > FLUSH_PERIOD_S:
+            assert last is not None and t - last <= FLUSH_PERIOD_S + DT_US * 1e-6 + 1e-9, (t, last)
+    assert max(t - last for t, last, _ in seen if last is not None) > FLUSH_PERIOD_S - 2 * DT_US * 1e-6
+    assert seen[0][2]["frames_answered"] == 0                       # written at start
+
+
+def test_controller_full_disk_is_one_line_and_exit_74(tmp_path):
+    log = RunLog(tmp_path / "logs")
+    log._csv.inject_error(errno.ENOSPC)
+    code, err, log_dir = _memory_session(tmp_path, FeedbackLinearizingController, range(20), log=log)
+    line = f"cannot write {log_dir / 'controller.csv'}: No space left on device"
+    assert code == EXIT_LOG_ERROR == 74 and err.splitlines().count(f"offboard-ctrl: {line}") == 1
+    assert "Traceback" not in err
+    s = read_summary(log_dir)
+    assert s["complete"] is False and s["log_errors"] == [line] and s["exit_code"] == 74
+    assert s["exit_reason"] == f"log error: {line}"

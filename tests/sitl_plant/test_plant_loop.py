@@ -1,8 +1,10 @@
 """The plant process in-process, over MemoryTransport (no subprocess, no UDP): the lockstep loop gives the
 in-process flight's ground truth bit for bit, counts and ignores bad setpoints, gives up with logs flushed; the
-link answers commands and parameter requests; the realtime loop paces, matches latencies and enters failsafe."""
+link answers commands and parameter requests; the realtime loop paces, matches latencies and enters failsafe; the
+logs are on disk within 0.1 s of simulated time while it flies and a full disk ends it with one line."""
 from __future__ import annotations
 
+import errno
 import io
 import json
 import math
@@ -10,16 +12,17 @@ import struct
 import threading
 from dataclasses import replace
 
+import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl_plant.config import load_plant_config
 from sitl_plant.groundtruth import COLUMNS, groundtruth_row
 from sitl_plant.logs import GROUNDTRUTH_FILE, STATUS_FILE, read_status
 from sitl_plant.plant import PlantSim
-from sitl_plant.process import EXIT_GAVE_UP, EXIT_OK, PlantProcess, RunOptions, start_state
+from sitl_plant.process import EXIT_GAVE_UP, EXIT_LOG_ERROR, EXIT_OK, PlantProcess, RunOptions, start_state
 from sitl_plant.telemetry import fields_from_sensors
 from vehicle_interface.actuators import ActuatorSetpoint
-from vehicle_interface.logformat import open_log_read
+from vehicle_interface.logformat import FLUSH_PERIOD_S, open_log_read
 from vehicle_interface.transport import MemoryTransport
 from vehicle_interface.vehicle import load_vehicle
 
@@ -210,3 +213,74 @@ def test_realtime_over_memory_latencies_then_failsafe(tmp_path):
 def gt_text(log_dir):
     with open_log_read(log_dir / GROUNDTRUTH_FILE) as f:
         return f.read()
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# Crash-safe logs: what is on disk while the plant flies, and a full disk
+# ---------------------------------------------------------------------------------------------------------------
+
+def _plain_rows(log_dir):
+    """Ground-truth rows on disk right now (the plain file the plant writes during the flight)."""
+    text = (log_dir / GROUNDTRUTH_FILE.removesuffix(".gz")).read_text()
+    assert text.startswith(",".join(COLUMNS) + "\n") or text == ""
+    return [line for line in text.splitlines()[1:]]
+
+
+def test_rows_and_summary_are_on_disk_during_the_flight(tmp_path):
+    """Seen by the controller while it computes each answer (the plant then waits): the ground truth on disk
+    reaches within FLUSH_PERIOD_S + one frame of the frame's time, and summary.json parses, complete false, with
+    the run's parameters, from the first frame on and each simulated second; at the end complete true."""
+    seen = []
+
+    def policy(t, repeat):
+        if repeat == 0:
+            rows = _plain_rows(tmp_path)
+            last = float(rows[-1].split(",")[0]) if rows else None
+            seen.append((t * 1e-6, last, len(rows), json.loads((tmp_path / "summary.json").read_text())))
+        return varying(t)
+    code, proc, ctrl, err, s = fly(tmp_path, policy, duration_s=1.3)
+    assert code == EXIT_OK and s["complete"] is True and s["log_errors"] == [], err
+    frame_s = 1.0 / proc.cfg.frame_rate_hz
+    assert proc.flush_every_frames == 50
+    for t, last, n, summ in seen:
+        assert summ["complete"] is False and summ["run"]["duration_s"] == 1.3 and summ["exit_reason"] == "running"
+        if t > FLUSH_PERIOD_S:
+            assert last is not None and t - last <= FLUSH_PERIOD_S + frame_s + 1e-9, (t, last)
+    assert max(t - last for t, last, _, _ in seen if last is not None) > FLUSH_PERIOD_S - 2 * frame_s  # buffered
+    frames_in_summary = sorted({summ["frames"] for _, _, _, summ in seen})
+    assert frames_in_summary == [0, 500]                        # at start, then after each simulated second
+    assert [summ["latency_ms"] for _, _, _, summ in seen][-1] is None and s["latency_ms"]["count"] == 650
+
+
+def test_a_full_disk_stops_the_plant_with_one_line_and_exit_74(tmp_path):
+    """ENOSPC injected into the ground truth at 0.12 s: the next row fails; one line names the file; the
+    controller is told the run ended; the tlog and summary.json are still written; the rows written out before
+    the failure read back; exit 74."""
+    box = {}
+
+    def policy(t, repeat):
+        if t == 60 * 2000 and repeat == 0:
+            box["proc"].gt._f.inject_error(errno.ENOSPC)
+        return varying(t)
+    plant_t, ctrl_t = MemoryTransport.pair(PLANT_ADDR, CTRL_ADDR)
+    ctrl = Controller(ctrl_t, policy)
+    err = io.StringIO()
+    proc = box["proc"] = PlantProcess(_cfg(), VEHICLE, RunOptions(duration_s=1.0, log_dir=tmp_path), plant_t,
+                                      err=err)
+    ctrl.start()
+    try:
+        code = proc.run()
+    finally:
+        ctrl.stop.set()
+        ctrl.join(5)
+    assert code == EXIT_LOG_ERROR == 74
+    line = f"sitl-plant: cannot write {tmp_path / 'groundtruth.csv'}: No space left on device\n"
+    assert err.getvalue() == line
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["complete"] is False and s["exit_code"] == 74 and s["log_errors"] == [line[12:-1]]
+    assert s["exit_reason"] == "log error: " + line[12:-1] and s["frames"] == 61    # frame 60's row failed
+    ended = [m for m in ctrl.received if m.get_type() == "STATUSTEXT"]
+    assert ended and ended[-1].text.endswith("log error")
+    rows = _plain_rows(tmp_path)
+    assert len(rows) == 60 and float(rows[-1].split(",")[0]) == pytest.approx(0.118)   # what inject_error wrote
+    assert (tmp_path / "telemetry.tlog").stat().st_size > 0 and not (tmp_path / GROUNDTRUTH_FILE).exists()
