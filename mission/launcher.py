@@ -8,6 +8,7 @@ port (so no frame is lost to start-up).
 """
 from __future__ import annotations
 
+import collections
 import dataclasses
 import importlib.metadata
 import json
@@ -17,6 +18,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from datetime import datetime, timezone
@@ -31,6 +33,7 @@ from vehicle_interface.mission_files import resolve_mission_path
 from vehicle_interface.waypoints import load_mission
 from sitl_plant.config import load_plant_config
 from vehicle_interface.cli import RELATIVE_PATHS, HelpFormatter
+from vehicle_interface.logformat import write_json_atomic
 from vehicle_interface.vehicle import load_vehicle
 
 from .experiments import growth_warnings, same_seed_baseline, weight_growth
@@ -82,12 +85,35 @@ def _wait_until_listening(child: "Child", port: int, timeout_s: float = 20.0) ->
         time.sleep(0.005)
 
 
-def _tail(path: Path, n: int = 12) -> str:
+TAIL_LINES = 12        # a failed child's last output lines in the launcher's error
+
+
+def _tee(pipe, out_path: Path, tail: collections.deque) -> None:
+    """Copy a child's output, line by line, into `out_path` (given up on a write error: a full disk) and keep
+    its last lines in `tail` (memory), so the launcher can report them whatever the disk does."""
     try:
-        lines = path.read_text(errors="replace").splitlines()
+        out = open(out_path, "wb")
     except OSError:
-        return ""
-    return "\n".join(lines[-n:])
+        out = None
+    with pipe:
+        for line in iter(pipe.readline, b""):
+            tail.append(line.decode(errors="replace").rstrip("\r\n"))
+            if out is not None:
+                try:
+                    out.write(line)
+                    out.flush()
+                except OSError:
+                    out = _close_quietly(out)
+    _close_quietly(out)
+
+
+def _close_quietly(f):
+    try:
+        if f is not None:
+            f.close()
+    except OSError:
+        pass
+    return None
 
 
 @dataclass
@@ -95,9 +121,22 @@ class Child:
     name: str
     proc: subprocess.Popen
     out_path: Path
+    tail: collections.deque = dataclasses.field(default_factory=lambda: collections.deque(maxlen=TAIL_LINES))
+    reader: threading.Thread | None = None
+
+    def last_output(self) -> str:
+        """The child's last output lines (read from its pipe, not from the disk); '(no output)' if none."""
+        if self.reader is not None and self.proc.poll() is not None:
+            self.reader.join(timeout=2.0)                 # the rest of the pipe after the exit
+        return "\n".join(self.tail) if self.tail else "(no output)"
 
     def stop(self):
-        """SIGTERM the child's process group, then SIGKILL if it lingers."""
+        """SIGTERM the child's process group, then SIGKILL if it lingers; then the rest of its output."""
+        self._stop()
+        if self.reader is not None:
+            self.reader.join(timeout=2.0)
+
+    def _stop(self):
         if self.proc.poll() is not None:
             return
         try:
@@ -123,9 +162,9 @@ def _die_with_parent():
 
 
 def _start(name: str, args: list[str], run_dir: Path, cpu: int | None = None) -> Child:
-    """Start `python -m args...`; `cpu`: pin it to that CPU (Linux), see fly_two_process."""
+    """Start `python -m args...`, its stdout and stderr through a pipe into <run_dir>/<name>.out and the
+    Child's tail (_tee); `cpu`: pin it to that CPU (Linux), see fly_two_process."""
     out_path = run_dir / f"{name}.out"
-    out = open(out_path, "wb")
 
     def setup():
         _die_with_parent()
@@ -133,10 +172,13 @@ def _start(name: str, args: list[str], run_dir: Path, cpu: int | None = None) ->
             os.sched_setaffinity(0, {cpu})
 
     linux = sys.platform.startswith("linux")
-    proc = subprocess.Popen([sys.executable, "-m", *args], stdout=out, stderr=subprocess.STDOUT,
+    proc = subprocess.Popen([sys.executable, "-m", *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=setup if linux else None)
-    out.close()
-    return Child(name, proc, out_path)
+    child = Child(name, proc, out_path)
+    child.reader = threading.Thread(target=_tee, args=(proc.stdout, out_path, child.tail), daemon=True,
+                                    name=f"{name}-output")
+    child.reader.start()
+    return child
 
 
 SPIN_WAIT_S = 0.002      # a lockstep hand-over takes ~0.05-0.1 ms; past 2 ms of polling, sleep instead
@@ -248,6 +290,16 @@ class FlightProgress:
             self._open = False
 
 
+def _signal_note(code: int) -> str:
+    """' (killed by SIGKILL)' for a negative Popen return code, else ''."""
+    if code >= 0:
+        return ""
+    try:
+        return f" (killed by {signal.Signals(-code).name})"
+    except ValueError:
+        return ""
+
+
 def _supervise(children, timeout_s: float, tick=None) -> None:
     """Wait for the plant to end the flight (children: controller, plant); LaunchError on a failed child, a
     plant that outlives the controller by 10 s, or the wall-time limit. `tick()` is called every 50 ms."""
@@ -259,7 +311,8 @@ def _supervise(children, timeout_s: float, tick=None) -> None:
         for c in children:
             code = codes[c.name]
             if code not in (None, 0):
-                raise LaunchError(f"{c.name} exited with code {code}; its last output:\n{_tail(c.out_path)}")
+                raise LaunchError(f"flight failed: {c.name} exited with code {code}{_signal_note(code)}; its last "
+                                  f"output:\n{c.last_output()}")
         if codes["plant"] == 0:
             return
         if codes["controller"] == 0 and codes["plant"] is None:
@@ -268,11 +321,11 @@ def _supervise(children, timeout_s: float, tick=None) -> None:
                 children[1].proc.wait(timeout=10)
             except subprocess.TimeoutExpired:
                 raise LaunchError(f"plant did not stop after the controller finished; its last output:\n"
-                                  f"{_tail(children[1].out_path)}") from None
+                                  f"{children[1].last_output()}") from None
             continue
         if time.monotonic() > deadline:
             raise LaunchError(f"flight did not finish within {timeout_s:.0f} s of wall time;\nplant:\n"
-                              f"{_tail(children[1].out_path)}\ncontroller:\n{_tail(children[0].out_path)}")
+                              f"{children[1].last_output()}\ncontroller:\n{children[0].last_output()}")
         time.sleep(0.05)
 
 
@@ -463,7 +516,7 @@ def write_results(path: Path, iae: dict, groundtruth: dict, plant_summary: dict,
             "configs": _jsonable(configs),
             "package_version": package_version(), "git_commit": git_commit(),
             "command_line": list(sys.argv), **times}
-    path.write_text(json.dumps(data, indent=2, sort_keys=True, allow_nan=True) + "\n")
+    write_json_atomic(path, data, indent=2, sort_keys=True, allow_nan=True)
     return data
 
 

@@ -175,7 +175,7 @@ def test_a_child_that_dies_early_is_reported_and_nothing_is_left_behind(short_ho
 
     monkeypatch.setattr(launcher, "_start", start_on_busy_port)
     try:
-        with pytest.raises(LaunchError, match=r"plant exited with code 2"):
+        with pytest.raises(LaunchError, match=r"flight failed: plant exited with code 2"):
             launcher.fly_two_process(str(short_hover), "SF", "lockstep", None, None, 1, str(tmp_path / "run"))
     finally:
         blocker.close()
