@@ -99,7 +99,9 @@ def test_kill_9_of_the_plant_loses_at_most_a_tenth_of_a_second(mission_file, tmp
     assert len(gt["time_s"]) == round(last / FRAME_S) + 1      # every row up to there, none lost in between
     summary = json.loads((run / "plant" / "summary.json").read_text())
     assert summary["complete"] is False and summary["exit_reason"] == "running"
-    assert summary["run"]["duration_s"] == 30.0 and summary["frames"] >= 1000
+    assert summary["run"]["duration_s"] == 30.0
+    # the last interim summary: at most one simulated second (+ its writer thread's lag) behind the status
+    assert 500 <= summary["frames"] <= round(sim_s / FRAME_S) and summary["frames"] % 500 == 0
     assert (run / "plant" / "telemetry.tlog").stat().st_size > 0
     ctrl = json.loads((run / "controller" / "summary.json").read_text())   # stopped by the launcher: complete
     assert ctrl["complete"] is True and ctrl["exit_reason"] == "stopped by SIGTERM"
