@@ -36,6 +36,7 @@ from .kinds import ControllerKind
 from .selection import add_rbf_arguments, controller_arg, is_builtin, make_controller
 from .links import SitlActuatorLink
 from .process import EXIT_USAGE, TIME_JUMP_FRAMES, ControllerProcess, LoopOptions, RunLog
+from vehicle_interface.logformat import LogWriteError
 from vehicle_interface.mission_files import resolve_mission
 from vehicle_interface.waypoints import MissionError
 
@@ -180,6 +181,9 @@ def setup(args):
     except OSError as exc:
         transport.close()
         raise UsageError(f"cannot create log directory: {exc}") from None
+    except LogWriteError as exc:
+        transport.close()
+        raise UsageError(str(exc)) from None
     options = LoopOptions(listen_port=transport.address[1], stale_after_s=cfg.guard.stale_after_s,
                           peer_timeout_s=args.peer_timeout_s, spin_wait_s=args.spin_wait_wall_s,
                           max_time_jump_s=TIME_JUMP_FRAMES / args.nominal_rate_hz)

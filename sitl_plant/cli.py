@@ -287,6 +287,7 @@ def run_main(argv) -> int:
         return EXIT_USAGE
     from .process import PlantProcess, RunOptions, lockstep_spin_wait_s
     from vehicle_interface.transport import TransportError, UdpTransport
+    from vehicle_interface.logformat import LogWriteError
     try:
         transport = UdpTransport(cfg.mavlink.listen_port, cfg.mavlink.listen_host,
                                  spin_wait_s=lockstep_spin_wait_s(cfg.clock))
@@ -302,13 +303,13 @@ def run_main(argv) -> int:
                           tlog_frames=args.tlog_frames)
         try:
             proc = PlantProcess(cfg, vehicle, opts, transport)
-        except (TransportError, OSError) as exc:
+        except (TransportError, OSError, LogWriteError) as exc:
             print(f"sitl-plant: {exc}", file=sys.stderr)
             return EXIT_USAGE
         gc.collect()
         gc.freeze()     # start-up objects out of the collector: no full collection lands inside a frame
         code = proc.run()
-        for name, path in proc.log_paths.items():
+        for name, path in proc.log_paths.items() if not proc.log_errors else ():
             print(f"{name}: {path}")
         sys.stdout.flush()
         return code
