@@ -108,6 +108,7 @@ class PlantProcess:
         self.step_wall_s = 0.0
         self.exit_reason = "running"
         self.crash = None                   # (t_s, reason) once sitl_plant.crash says the vehicle crashed
+        self.log_errors = []                     # the one-line messages of failed log writes, in order
 
     def _make_autopilot(self):
         """The px4 / ardupilot dialects' Autopilot (None: generic), its SIM_* parameters applied to the plant and
@@ -137,7 +138,6 @@ class PlantProcess:
                                 TURBULENCE_LEVELS[int(get("SIM_WIND_TURB"))] if name == "SIM_WIND_TURB" else None)
         elif name in ("SIM_ACC_NOISE", "SIM_GYR_NOISE"):
             self.plant.set_imu_noise(get("SIM_ACC_NOISE"), get("SIM_GYR_NOISE"))
-        self.log_errors = []                     # the one-line messages of failed log writes, in order
 
     # -- what the link reports and acts on -------------------------------------------------------------------------
 

@@ -591,13 +591,11 @@ def _memory_session(tmp_path, controller_class, frames, log=None):
     plan = load_mission(mission)
     ctrl_t, veh_t = MemoryTransport.pair("ctrl", "vehicle")
     veh_mav = mavlink2.MAVLink(None, 1, 1)
-    for k in frames:
-        for d in frame_datagrams(veh_mav, hover_measurement(plan, k * DT_US)):
-            veh_t.send(d)
+    scripted = [frame_datagrams(veh_mav, hover_measurement(plan, k * DT_US)) for k in frames]
     log_dir = tmp_path / "logs"
     log = log or RunLog(log_dir)
     err = io.StringIO()
-    proc = ControllerProcess(SitlActuatorLink(ctrl_t, VEHICLE), controller_class(load_controller_config(), VEHICLE,
+    proc = ControllerProcess(SitlActuatorLink(Stepwise(ctrl_t, scripted), VEHICLE), controller_class(load_controller_config(), VEHICLE,
                                                                                   "SF", None, 500.0),
                              plan, log, LoopOptions(listen_port=0), stderr=err)
     return proc.run(), err.getvalue(), log_dir
