@@ -42,6 +42,7 @@ from .experiments import growth_warnings, same_seed_baseline, weight_growth
 from .inprocess import train_centres, with_turbulence
 from sitl_plant.logs import STATUS_FILE, TLOG_FILE, read_status
 from sitl_plant.process import EXIT_CRASHED
+from offboard_ctrl.process import EXIT_DISARMED
 
 from .logs import CONTROLLER, GROUNDTRUTH, mission_yaml, read_controller, read_groundtruth
 from .metrics import iae_per_axis
@@ -319,7 +320,9 @@ def _signal_note(code: int) -> str:
 
 def _supervise(children, timeout_s: float, tick=None) -> None:
     """Wait for the plant to end the flight (children: controller, plant); LaunchError on a failed child, a
-    plant that outlives the controller by 10 s, or the wall-time limit. `tick()` is called every 50 ms."""
+    plant that outlives the controller by 10 s, or the wall-time limit. A controller that stopped because the
+    vehicle disarmed (a crash, a failsafe touchdown) is not a failure: the plant's end state says what happened.
+    `tick()` is called every 50 ms."""
     deadline = time.monotonic() + timeout_s
     while True:
         if tick is not None:
@@ -327,7 +330,8 @@ def _supervise(children, timeout_s: float, tick=None) -> None:
         codes = {c.name: c.proc.poll() for c in children}
         for c in children:
             code = codes[c.name]
-            if code not in (None, 0) and not (c.name == "plant" and code == EXIT_CRASHED):
+            if code not in (None, 0) and not (c.name == "plant" and code == EXIT_CRASHED) \
+                    and not (c.name == "controller" and code == EXIT_DISARMED):
                 raise LaunchError(f"flight failed: {c.name} exited with code {code}{_signal_note(code)}; its last "
                                   f"output:\n{c.last_output()}")
         if codes["plant"] in (0, EXIT_CRASHED):      # a crash is an end state, reported from summary.json
