@@ -498,7 +498,7 @@ EXIT_FLIGHT_FAILED = 5        # sitl-mission fly: failsafe entered, mission not 
 
 
 def flight_status(iae: dict, plant_summary: dict, ctrl_summary: dict) -> tuple:
-    """(status, one line) of a two-process flight: 'crashed', 'failsafe' (the plant's level-and-descend after
+    """(status, one line) of a two-process flight: 'crashed', 'failsafe' (the plant's hold-position-and-descend after
     a setpoint loss), 'failed' (an IAE not finite), 'incomplete' (the plant or the controller did not finish)
     or 'completed' (the line is then empty)."""
     crash = plant_summary.get("crash")
@@ -507,7 +507,7 @@ def flight_status(iae: dict, plant_summary: dict, ctrl_summary: dict) -> tuple:
     fs = plant_summary.get("failsafe") or {}
     if fs.get("entries"):
         return "failsafe", (f"FAILSAFE at t={fs.get('first_entry_t_s') or math.nan:.2f} s: the plant lost the "
-                            f"controller's setpoints and flew its level-and-descend hold")
+                            f"controller's setpoints and flew its hold-position-and-descend failsafe")
     if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in iae.values()):
         return "failed", "FAILED: the IAE is not finite (the flight diverged)"
     if plant_summary.get("exit_reason") != "duration" or ctrl_summary.get("exit_reason") != "mission complete":

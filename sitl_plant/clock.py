@@ -6,8 +6,8 @@ resend_after_wall_s, gives up after give_up_after_wall_s (None; inf: never), and
 keep the previous setpoint). Realtime: `serve_until(deadline)` serves the link until a wall-clock deadline,
 recording latencies and the latest valid setpoint (one stamped more than max_setpoint_age_sim_s before the
 simulated time is stale: counted, not applied); `realtime_inputs(timeout_us)` applies it, or after
-hold_after_sim_s without a fresh one flies the level-and-hold-altitude hold, after timeout_us of simulated
-silence the level-and-descend failsafe, and returns to the controller's setpoints when fresh ones arrive.
+hold_after_sim_s without a fresh one flies the position hold, after timeout_us of simulated silence the
+hold-position-and-descend failsafe (both sitl_plant.failsafe, on the true state), and returns to the controller's setpoints when fresh ones arrive.
 Counters feed summary.json.
 """
 from __future__ import annotations
@@ -18,7 +18,8 @@ import time
 from vehicle_interface.actuators import ActuatorSetpoint
 
 from . import codec as mc
-from .failsafe import FailsafeGains, failsafe_inputs, hold_inputs
+from .failsafe import PositionHold
+from .telemetry import fields_from_sensors
 
 HELD = object()           # lockstep: the frame's answer was rejected, keep the previous setpoint
 RING = 256                # realtime: frames remembered for latency matching
@@ -54,10 +55,9 @@ class PlantClock:
         self.failsafe = {"entries": 0, "first_entry_t_s": None, "frames": 0, "touchdown_disarm_t_s": None,
                          "touchdown_crash": None, "hold_entries": 0, "first_hold_t_s": None, "hold_frames": 0}
         self.holding = False
-        self._hold_z_m = 0.0
         self.max_age_us = int(round(clock_cfg.max_setpoint_age_sim_s * 1e6))
         self.hold_after_us = int(round(clock_cfg.hold_after_sim_s * 1e6))
-        self._fs_gains = FailsafeGains()
+        self._pos_hold = PositionHold(vehicle_params)
         self.ring_t = [-1] * RING
         self.ring_sent = [0.0] * RING
         self.ring_ok = [True] * RING
@@ -201,21 +201,22 @@ class PlantClock:
             self._say(f"failsafe: on the ground at t={plant.time_s:.3f} s: disarmed")
 
     def _hold(self, silent_us: int):
-        """No fresh setpoint for hold_after_sim_s: level, hold the altitude of the hold's start, hover thrust."""
+        """No fresh setpoint for hold_after_sim_s: hold the position and heading of the hold's start."""
         plant, fs = self.plant, self.failsafe
+        est = fields_from_sensors(plant.true_frame())
         if not self.holding:
             self.holding = True
-            self._hold_z_m = plant.state[2]
+            self._pos_hold.begin(est)
             fs["hold_entries"] += 1
             if fs["first_hold_t_s"] is None:
                 fs["first_hold_t_s"] = plant.time_s
             if fs["hold_entries"] <= HOLD_NOTICES:
                 self._say(f"hold at t={plant.time_s:.3f} s: no fresh setpoint for {silent_us * 1e-6:.3f} s of "
-                          f"simulated time: level-and-hold-altitude (failsafe descent after "
+                          f"simulated time: hold position (failsafe descent after "
                           f"{self.cfg.setpoint_timeout_sim_s:g} s)")
         fs["hold_frames"] += 1
         if plant.armed and not plant.landed:
-            plant.apply_physical(hold_inputs(plant.state, self.vehicle_params, self._hold_z_m, self._fs_gains))
+            plant.apply_physical(self._pos_hold.hold(est, self.frame_us * 1e-6))
         self.latest_dirty = True
 
     def realtime_inputs(self, timeout_us: int):
@@ -229,14 +230,15 @@ class PlantClock:
                 if self.failsafe["first_entry_t_s"] is None:
                     self.failsafe["first_entry_t_s"] = plant.time_s
                 self._say(f"failsafe at t={plant.time_s:.3f} s: no setpoint for {silent_us * 1e-6:.2f} s of "
-                          f"simulated time: level-and-descend hold ({self._fs_gains.descend_m_s} m/s down), "
+                          f"simulated time: hold position and descend ({self._pos_hold.g.descend_m_s} m/s down), "
                           f"disarm on touchdown")
             self.failsafe["frames"] += 1
             if plant.armed:
                 if plant.landed:
                     self._touchdown_disarm()
                 else:
-                    plant.apply_physical(failsafe_inputs(plant.state, self.vehicle_params, self._fs_gains))
+                    est = fields_from_sensors(plant.true_frame())
+                    plant.apply_physical(self._pos_hold.descend(est, self.frame_us * 1e-6))
             self.latest_dirty = True                   # the controller's setpoint must be re-applied on return
             return
         if silent_us > self.hold_after_us:
@@ -246,6 +248,7 @@ class PlantClock:
             self._say(f"setpoints resumed at t={plant.time_s:.3f} s: leaving "
                       f"{'failsafe' if self.failsafe_active else 'hold'}")
             self.failsafe_active = self.holding = False
+            self._pos_hold.end()
         if self.latest_dirty and self.latest is not None:
             plant.apply_setpoint(ActuatorSetpoint.from_controls(self.latest))
             self.latest_dirty = False

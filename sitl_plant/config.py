@@ -97,7 +97,7 @@ class ClockConfig:
     setpoint_timeout_sim_s: float = 1.0  # realtime: failsafe after this long without a setpoint (COM_OF_LOSS_T)
     spin_wait_wall_s: float = 0.0       # lockstep: poll for the answer this long before sleeping (0: sleep at once)
     max_setpoint_age_sim_s: float = 0.006   # realtime: an older setpoint (time_usec vs sim time) is stale, not applied
-    hold_after_sim_s: float = 0.006     # realtime: level-and-hold-altitude after this long without a fresh setpoint
+    hold_after_sim_s: float = 0.006     # realtime: position hold after this long without a fresh setpoint
 
     def validate(self):
         for name in ("resend_after_wall_s", "give_up_after_wall_s", "setpoint_timeout_sim_s",

@@ -1,60 +1,63 @@
-"""Built-in level-and-descend and level-and-hold-altitude holds, used by the real-time clock when the controller's
-setpoints stop (first the altitude hold, after the timeout the descent: sitl_plant.clock). Pure.
+"""The plant's own loss-of-setpoints holds, flown by the autopilot's inner loops (sitl_plant.inner_loops, PX4
+defaults), used by the real-time clock when the controller's setpoints stop (sitl_plant.clock). Pure.
 
-What the vehicle does when it loses its offboard controller (realtime clock only; see sitl_plant.clock):
-it levels itself (PD on roll and pitch to zero), stops turning (damps the yaw rate, keeps the heading it has),
-and descends at `descend_m_s` (P on vertical speed, thrust tilt-compensated), straight down wherever it is
-(no position hold: wind may drift it). Once the ground model has it landed (sitl_plant.ground) it disarms.
-The altitude hold is the same with vz_ref = clip(k_z (z_hold - z), +-descend_m_s) instead of -descend_m_s.
+What the vehicle does when it loses its offboard controller (realtime clock only), as PX4 (Hold, then Land) and
+ArduCopter (LAND with position control) do:
+- the hold: a PositionTarget at the position and heading where the hold began (altitude kept);
+- the failsafe descent: that horizontal position and heading held, down at `descend_m_s` (a PositionTarget
+  at the current depth with the descent as its velocity feed-forward); the clock disarms once the ground model
+  has it landed (sitl_plant.ground).
 
-Works on the plant's true state in the paper's z-up frame (an autopilot's own estimate, in a real vehicle),
-state = [x, y, z, vx, vy, vz, phi, theta, psi, dphi, dtheta, dpsi]. Returns thrust (N, body up) and torques
-(N m, body forward-left-up), clipped to the vehicle's limits, for PlantSim.apply_physical.
+The estimate is the plant's TRUE state in NED / FRD (PlantSim.true_frame through
+sitl_plant.telemetry.fields_from_sensors: an autopilot's own estimate, in a real vehicle). Returns thrust (N,
+body up) and torques (N m, body forward-left-up) for PlantSim.apply_physical.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
+from vehicle_interface.frames import flu_from_frd
 from vehicle_interface.vehicle import VehicleParams
+
+from .inner_loops import InnerLoops, PositionTarget, default_params, gains_for
+
+FAILSAFE_DIALECT = "px4"          # whose default inner-loop gains fly the holds
 
 
 @dataclass(frozen=True)
 class FailsafeGains:
-    descend_m_s: float = 0.5          # vertical speed down while the hold is active
-    k_vz_1_s: float = 2.0             # thrust: m (g + k_vz (vz_ref - vz)) / (cos phi cos theta)
-    k_att_1_s2: float = 25.0          # attitude PD: natural frequency 5 rad/s
-    k_rate_1_s: float = 10.0          # critically damped
-    k_yaw_rate_1_s: float = 5.0
-    max_tilt_compensation: float = 2.0   # cap on 1 / (cos phi cos theta)
-    k_z_1_s: float = 1.0              # altitude hold: vz_ref = k_z (z_hold - z), clipped to +-descend_m_s
+    descend_m_s: float = 0.5          # vertical speed down during the failsafe descent
 
 
-def failsafe_inputs(state, p: VehicleParams, g: FailsafeGains = FailsafeGains()):
-    """(thrust N, torque roll, pitch, yaw N m) of the level-and-descend hold at `state`."""
-    return _level_inputs(state, p, -g.descend_m_s, g)
+class PositionHold:
+    """`begin(est)` fixes the hold point (position NED, heading) and resets the loops (`hold` / `descend`
+    begin at `est` when no hold point is set; `end` forgets it); `hold(est, dt_s)` and `descend(est, dt_s)` give (thrust N, torque roll, pitch, yaw N m, FLU) for this frame."""
 
+    def __init__(self, vehicle: VehicleParams, g: FailsafeGains = FailsafeGains()):
+        self.g = g
+        self.loops = InnerLoops(gains_for(FAILSAFE_DIALECT, default_params(FAILSAFE_DIALECT)), vehicle)
+        self.target: PositionTarget | None = None
 
-def hold_inputs(state, p: VehicleParams, z_hold_m: float, g: FailsafeGains = FailsafeGains()):
-    """(thrust N, torque roll, pitch, yaw N m) of the level-and-hold-altitude hold at `state` (z_hold_m: z-up)."""
-    return _level_inputs(state, p, _clip(g.k_z_1_s * (z_hold_m - state[2]), g.descend_m_s), g)
+    def begin(self, est):
+        self.loops.reset()
+        self.target = PositionTarget(tuple(est.pos_ned_m), est.euler_ned_rad[2])
 
+    def end(self):
+        """The controller is back: the next hold starts from where it begins."""
+        self.target = None
 
-def _level_inputs(state, p: VehicleParams, vz_ref_m_s: float, g: FailsafeGains):
-    phi, theta = state[6], state[7]
-    dphi, dtheta, dpsi = state[9], state[10], state[11]
-    vz = state[5]
-    tilt = math.cos(phi) * math.cos(theta)
-    comp = 1.0 / tilt if tilt > 1.0 / g.max_tilt_compensation else g.max_tilt_compensation
-    thrust = p.mass_kg * (p.gravity_m_s2 + g.k_vz_1_s * (vz_ref_m_s - vz)) * comp
-    thrust = min(max(thrust, 0.0), p.max_thrust_n)
-    lim = p.max_torque_nm
-    i = p.inertia_kg_m2
-    tx = _clip(i.x * (-g.k_att_1_s2 * phi - g.k_rate_1_s * dphi), lim.roll)
-    ty = _clip(i.y * (-g.k_att_1_s2 * theta - g.k_rate_1_s * dtheta), lim.pitch)
-    tz = _clip(i.z * (-g.k_yaw_rate_1_s * dpsi), lim.yaw)
-    return (thrust, tx, ty, tz)
+    def hold(self, est, dt_s: float) -> tuple:
+        if self.target is None:
+            self.begin(est)
+        return self._fly(self.target, est, dt_s)
 
+    def descend(self, est, dt_s: float) -> tuple:
+        if self.target is None:
+            self.begin(est)
+        n, e, _ = self.target.pos_ned_m
+        return self._fly(PositionTarget((n, e, est.pos_ned_m[2]), self.target.yaw_rad,
+                                        (0.0, 0.0, self.g.descend_m_s)), est, dt_s)
 
-def _clip(v: float, lim: float) -> float:
-    return -lim if v < -lim else lim if v > lim else v
+    def _fly(self, target, est, dt_s):
+        thrust_n, torque_frd_nm = self.loops.step(target, est, dt_s)
+        return (thrust_n, *flu_from_frd(torque_frd_nm))

@@ -5,7 +5,8 @@ PlantSim.apply_setpoint takes the normalised ActuatorSetpoint and is the one pla
 `rigid_body`: quaternion rigid body, four rotors) integrates it. The wind (WindModel) gives the disturbance
 force F = drag * (mean wind + Dryden gust) + constant + sine in world z-up, N (the paper model has no drag on
 its own motion, so with no wind F = 0 exactly); the rigid body instead drags on the air-relative velocity
-and `wind.state.force_zup_n` is then its aerodynamic + test force. `sensors` samples the IMU (z-up/FLU).
+and `wind.state.force_zup_n` is then its aerodynamic + test force. `sensors` samples the IMU (z-up/FLU),
+`true_frame` gives the true state in the same form.
 """
 from __future__ import annotations
 
@@ -265,18 +266,25 @@ class PlantSim:
         """a + g e_z: the non-gravitational acceleration in world z-up at the current instant."""
         return self.model.accel_nongrav_zup()
 
-    def sensors(self) -> SensorFrame:
+    def true_frame(self) -> SensorFrame:
+        """The true state as a SensorFrame (no IMU noise or bias; draws nothing from the noise stream)."""
         m = self.model
-        om = m.omega_flu_rad_s()
-        sf = m.specific_force_flu()
+        s = m.state
+        return SensorFrame(self.time_us, m.pos_zup_m, m.vel_zup_m_s, m.q_wxyz, tuple(s[6:9]), m.omega_flu_rad_s(),
+                           m.specific_force_flu())
+
+    def sensors(self) -> SensorFrame:
+        """The IMU's frame: true_frame with the IMU's bias and white noise on the body rates and specific force."""
+        f = self.true_frame()
         imu = self.cfg.imu
         if imu.accel_noise_std_m_s2 > 0 or imu.gyro_noise_std_rad_s > 0 or any(imu.accel_bias_frd_m_s2) \
                 or any(imu.gyro_bias_frd_rad_s):
+            om, sf = f.omega_flu_rad_s, f.specific_force_flu_m_s2
             na = self._imu_rng.standard_normal(3) * imu.accel_noise_std_m_s2
             ng = self._imu_rng.standard_normal(3) * imu.gyro_noise_std_rad_s
             ab = flu_from_frd(imu.accel_bias_frd_m_s2)
             gb = flu_from_frd(imu.gyro_bias_frd_rad_s)
             sf = tuple(sf[i] + ab[i] + float(na[i]) for i in range(3))
             om = tuple(om[i] + gb[i] + float(ng[i]) for i in range(3))
-        s = m.state
-        return SensorFrame(self.time_us, m.pos_zup_m, m.vel_zup_m_s, m.q_wxyz, tuple(s[6:9]), om, sf)
+            f = replace(f, omega_flu_rad_s=om, specific_force_flu_m_s2=sf)
+        return f

@@ -65,7 +65,7 @@ clock:
   # 500 Hz: the answer to frame k may arrive during frame k+1 on a loaded machine, never 3 frames late on a
   # healthy link, while 6 ms of a raw torque cannot tip the vehicle far (docs/protocol.md, Clocks)
   max_setpoint_age_sim_s: 0.006
-  hold_after_sim_s: 0.006   # realtime: no fresh setpoint for this long: level-and-hold-altitude until the timeout
+  hold_after_sim_s: 0.006   # realtime: no fresh setpoint for this long: position hold until the timeout
   # lockstep: after sending a frame, poll the socket this long (wall seconds) before sleeping in select().
   # Worth it only when the controller has a CPU of its own (a sleeping CPU takes ~0.1 ms to wake on a VM);
   # never on one shared CPU. sitl-mission fly sets it itself (README: "How a lockstep pair waits").

@@ -418,7 +418,7 @@ def test_sigterm_stops_with_exit_0_and_flushed_logs(tmp_path):
 # ---------------------------------------------------------------------------------------------------------------
 
 def test_realtime_latency_figures_and_failsafe(tmp_path):
-    """Answer for 0.5 s, then go silent: after 1 s of simulated time the level-and-descend hold takes over
+    """Answer for 0.5 s, then go silent: after 1 s of simulated time the hold-position-and-descend failsafe takes over
     and disarms on touchdown (start 0.3 m above home)."""
     peer = MavPeer()
     code, _, err, log_dir, _ = run_plant(

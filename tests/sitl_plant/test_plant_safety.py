@@ -1,19 +1,26 @@
-"""The plant's own safety: stale setpoints refused, the level-and-hold-altitude hold within a few frames of a
-setpoint loss, and the crash end state (exit 4, `crashed` in summary.json, a STATUSTEXT) for a tilt, a ground
-impact, a box exit and a non-finite state, in lockstep and realtime (over MemoryTransport)."""
+"""The plant's own safety: stale setpoints refused, the position hold within a few frames of a setpoint loss
+and the hold-position-and-descend failsafe (sitl_plant.failsafe), and the crash end state (exit 4, `crashed`
+in summary.json, a STATUSTEXT) for a tilt, a ground impact, a box exit and a non-finite state, in lockstep and
+realtime (over MemoryTransport)."""
 from __future__ import annotations
 
 import math
 from dataclasses import replace
 
 import numpy as np
+import pytest
 
 from sitl_plant.crash import crash_reason
-from sitl_plant.failsafe import FailsafeGains, hold_inputs
+from sitl_plant.config import load_plant_config
+from sitl_plant.dynamics import hover_state
+from sitl_plant.failsafe import FAILSAFE_DIALECT, FailsafeGains, PositionHold
 from sitl_plant.ground import Touchdown
+from sitl_plant.inner_loops import gains_for
 from sitl_plant.groundtruth import COLUMNS
 from sitl_plant.logs import GROUNDTRUTH_FILE
+from sitl_plant.plant import PlantSim
 from sitl_plant.process import EXIT_CRASHED, EXIT_OK
+from sitl_plant.telemetry import fields_from_sensors
 from vehicle_interface.logformat import open_log_read
 from vehicle_interface.waypoints import FlightBox
 
@@ -53,14 +60,76 @@ def test_crash_reason_names_each_condition():
     assert "above home" in crash_reason(far, [], box, 60.0)
 
 
-def test_the_hold_levels_and_holds_altitude_with_hover_thrust():
-    g = FailsafeGains()
-    thrust, tx, ty, tz = hold_inputs(LEVEL, VEHICLE, 2.0, g)
-    assert thrust == VEHICLE.mass_kg * VEHICLE.gravity_m_s2 and (tx, ty, tz) == (0.0, 0.0, 0.0)
-    s = list(LEVEL)
-    s[2], s[6], s[9] = 1.5, 0.1, 0.2                    # 0.5 m low, rolled right, rolling right
-    thrust, tx, _, _ = hold_inputs(s, VEHICLE, 2.0, g)
-    assert tx < 0 and thrust > VEHICLE.mass_kg * VEHICLE.gravity_m_s2 / math.cos(0.1)   # back level, climb
+def _hold_flight(wind, start_alt_m, duration_s, descend_after_s=math.inf, seed=1):
+    """PositionHold (sitl_plant.failsafe) flying PlantSim (paper fidelity) on its true state, as the realtime
+    clock does: hold from t = 0, descend from descend_after_s until landed. Rows t, pos_ned (3), |wind force
+    xy| (N), and the plant."""
+    cfg = replace(load_plant_config(), wind=replace(load_plant_config().wind, **wind))
+    sim = PlantSim(cfg, VEHICLE, hover_state((0.0, 0.0, start_alt_m)), seed)
+    fs = PositionHold(VEHICLE)
+    dt = cfg.physics_steps_per_frame / cfg.physics_rate_hz
+    rows = []
+    for k in range(int(round(duration_s / dt))):
+        est = fields_from_sensors(sim.true_frame())
+        f = sim.wind.state.force_zup_n
+        rows.append((k * dt, *est.pos_ned_m, math.hypot(f[0], f[1])))
+        if sim.landed:
+            break
+        sim.apply_physical(fs.hold(est, dt) if k * dt < descend_after_s else fs.descend(est, dt))
+        sim.step_frame()
+    return np.array(rows), sim
+
+
+def _static_deflection_bound_m(rows) -> float:
+    """The position loop is a spring of stiffness m Kp_pos Kp_vel (N/m, docs/autopilot.md): the largest
+    horizontal wind force seen over it bounds the horizontal error (tests/sitl_plant/test_inner_loops.py)."""
+    g = gains_for(FAILSAFE_DIALECT)
+    return rows[:, 4].max() / (VEHICLE.mass_kg * g.pos_p_xy * g.vel_pid_xy[0])
+
+
+def test_the_hold_at_rest_is_hover_thrust_and_no_torque():
+    fs = PositionHold(VEHICLE)
+    sim = PlantSim(load_plant_config(), VEHICLE, hover_state((0.0, 0.0, 2.0)), 1)
+    thrust, tx, ty, tz = fs.hold(fields_from_sensors(sim.true_frame()), FRAME_S)
+    assert thrust == pytest.approx(VEHICLE.mass_kg * VEHICLE.gravity_m_s2, rel=1e-12)
+    assert max(abs(tx), abs(ty), abs(tz)) < 1e-12
+    assert fs.target.pos_ned_m == pytest.approx((0.0, 0.0, -2.0))
+
+
+def test_true_frame_draws_no_imu_noise():
+    cfg = load_plant_config()
+    cfg = replace(cfg, imu=replace(cfg.imu, accel_noise_std_m_s2=0.1, gyro_noise_std_rad_s=0.01))
+    a, b = (PlantSim(cfg, VEHICLE, hover_state((0.0, 0.0, 2.0)), 7) for _ in range(2))
+    truth = a.true_frame()
+    assert truth.omega_flu_rad_s == (0.0, 0.0, 0.0) and truth.pos_zup_m == pytest.approx((0.0, 0.0, 2.0))
+    assert a.sensors() == b.sensors()                      # the noise stream is where it was
+    assert a.sensors().omega_flu_rad_s != a.true_frame().omega_flu_rad_s
+
+
+def test_the_hold_keeps_its_position_in_moderate_wind():
+    """Moderate turbulence + 6 m/s mean for 5 s: the paper model has no drag on its own motion, so only the
+    position loop holds it (the old level hold drifted without limit). Bound: the inner loops' measured hold
+    error in that wind, 1.33-1.37 m (docs/autopilot.md), within 1.5 m; the altitude within 0.25 m."""
+    rows, sim = _hold_flight({"turbulence": "moderate", "mean_speed_m_s": 6.0}, 10.0, 5.0)
+    err = np.hypot(rows[:, 1], rows[:, 2])
+    assert err.max() < min(1.5, _static_deflection_bound_m(rows)) and np.abs(rows[:, 3] + 10.0).max() < 0.25, (err.max(), rows[:, 3].min())
+    assert err[-1] < 1.5 and not sim.touchdowns
+
+
+@pytest.mark.parametrize("wind", [{"turbulence": "light", "mean_speed_m_s": 0.0},
+                                  {"turbulence": "light", "mean_speed_m_s": 5.0}])
+def test_the_failsafe_descent_lands_at_the_hold_point(wind):
+    """Hold 1 s at 3 m, then hold position and descend at FailsafeGains.descend_m_s: a landing (not a crash:
+    ground.crash_speed_m_s) at about the descent speed, within the position loop's static deflection of the
+    hold point all the way down (measured 0.4 m in light turbulence, 0.9-1.2 m with 5 m/s mean)."""
+    rows, sim = _hold_flight(wind, 3.0, 12.0, descend_after_s=1.0)
+    td = sim.touchdowns[0]
+    assert sim.landed and not any(t.crash for t in sim.touchdowns)
+    assert td.speed_m_s == pytest.approx(FailsafeGains().descend_m_s, abs=0.15)
+    assert td.t_s == pytest.approx(1.0 + 3.0 / FailsafeGains().descend_m_s, abs=0.5)
+    drift = np.hypot(rows[:, 1], rows[:, 2])
+    assert drift.max() < _static_deflection_bound_m(rows), (drift.max(), _static_deflection_bound_m(rows))
+    assert math.hypot(*td.pos_ned_m[:2]) < _static_deflection_bound_m(rows)
 
 
 # -- the process: crash end states ------------------------------------------------------------------------------
@@ -219,5 +288,8 @@ def test_with_50_ms_of_delay_each_way_the_plant_holds_instead_of_crashing(tmp_pa
     gt = _gt(tmp_path)
     roll = np.abs(gt["roll_rad"])      # the handshake's answer (frame 0, on time) acts until the hold, 3 frames
     assert s["failsafe"]["first_hold_t_s"] <= 4 * FRAME_S + 1e-9
-    assert np.max(roll) < math.radians(2.0) and roll[-1] < 0.5 * np.max(roll)
+    assert np.max(roll) < math.radians(2.0)
+    # the position hold leans back toward the point where it began (the old level hold only levelled)
+    e, v = gt["pos_e_m"] - gt["pos_e_m"][0], np.abs(gt["vel_e_m_s"])
+    assert np.max(np.abs(e)) < 0.02 and v[-1] < 0.2 * np.max(v), (np.max(np.abs(e)), v[-1], np.max(v))
     assert np.max(np.abs(gt["pos_d_m"] - gt["pos_d_m"][0])) < 0.05
