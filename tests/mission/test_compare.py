@@ -160,7 +160,7 @@ def test_compare_json_shape_in_a_process_pool(mission_file, capsys):
     a = json.loads(out)
     assert set(a) == {"mission", "duration_s", "config", "seeds", "controllers", "baseline", "axes", "iae",
                       "no_wind_floor", "reduction_pct", "win_share", "weights", "held_steps", "guarded_steps",
-                      "wind_mismatch_m_s", "warnings", "engine", "wall_time_s"}
+                      "wind_mismatch_m_s", "warnings", "engine", "wall_time_s", "crashed", "status"}
     assert a["engine"] == "scalar"                 # auto: 1 seed per worker is too few for the batched engine
     assert a["seeds"] == [1, 2] and a["controllers"] == list(ControllerKind) and a["baseline"] == "SF-DOBC"
     assert a["axes"] == ["x", "y", "z", "psi"] and a["mission"] == "hover-short" and a["duration_s"] == 2.0
