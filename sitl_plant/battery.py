@@ -9,16 +9,25 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from vehicle_interface.yamlconfig import Count, NonNegative, Positive
+
 
 @dataclass(frozen=True)
 class BatteryConfig:
-    capacity_mah: float = 5000.0
-    cells: int = 4
-    full_cell_v: float = 4.2
-    empty_cell_v: float = 3.5
-    armed_current_a: float = 20.0      # about a 1.5 kg quadrotor's hover
-    idle_current_a: float = 0.5
-    start_remaining_01: float = 1.0
+    """The battery (plant.yaml `battery:`, read by the strict loader; null there = no battery modelled)."""
+    capacity_mah: Positive = 5000.0
+    cells: Count = 4
+    full_cell_v: Positive = 4.2
+    empty_cell_v: Positive = 3.5
+    armed_current_a: NonNegative = 20.0      # about a 1.5 kg quadrotor's hover
+    idle_current_a: NonNegative = 0.5
+    start_remaining_01: NonNegative = 1.0
+
+    def validate(self):
+        if not self.empty_cell_v < self.full_cell_v:
+            raise ValueError("empty_cell_v must be < full_cell_v")
+        if self.start_remaining_01 > 1.0:
+            raise ValueError("start_remaining_01 must be <= 1")
 
 
 class Battery:

@@ -17,8 +17,10 @@ from vehicle_interface.yamlconfig import (ConfigError, LatitudeDeg, ListenPort, 
                                          NonNegativeVec3, Positive, PositiveVec3, RateHz, RateOrOffHz, Seed, Vec3,
                                          load_config, resolve_named_file)
 
+from .battery import BatteryConfig
+
 __all__ = ["ConfigError", "PlantConfig", "WindConfig", "ImuConfig", "MavlinkConfig", "ClockConfig",
-           "GroundConfig", "CrashConfig", "FenceConfig", "BatterySection", "load_plant_config", "default_path"]
+           "GroundConfig", "CrashConfig", "FenceConfig", "load_plant_config", "default_path"]
 
 
 @dataclass(frozen=True)
@@ -137,24 +139,6 @@ class FenceConfig:
 
 
 @dataclass(frozen=True)
-class BatterySection:
-    """The optional battery model (sitl_plant.battery.BatteryConfig)."""
-    capacity_mah: Positive = 5000.0
-    cells: Positive = 4
-    full_cell_v: Positive = 4.2
-    empty_cell_v: Positive = 3.5
-    armed_current_a: NonNegative = 20.0
-    idle_current_a: NonNegative = 0.5
-    start_remaining_01: NonNegative = 1.0
-
-    def validate(self):
-        if not self.empty_cell_v < self.full_cell_v:
-            raise ValueError("empty_cell_v must be < full_cell_v")
-        if self.start_remaining_01 > 1.0:
-            raise ValueError("start_remaining_01 must be <= 1")
-
-
-@dataclass(frozen=True)
 class CrashConfig:
     """Crash limits of the end state `crashed` (sitl_plant.crash; the reasons: docs/ground.md)."""
     max_tilt_deg: float = 60.0          # tilt above this ends the run crashed (PX4 FD_FAIL_R / FD_FAIL_P)
@@ -179,7 +163,7 @@ class PlantConfig:
     clock: ClockConfig = ClockConfig()
     ground: GroundConfig = GroundConfig()
     fence: FenceConfig | None = None        # px4 / ardupilot dialects: null = no geofence
-    battery: BatterySection | None = None   # px4 / ardupilot dialects: null = no battery modelled
+    battery: BatteryConfig | None = None    # px4 / ardupilot dialects: null = no battery modelled
     crash: CrashConfig = CrashConfig()
 
     def validate(self):

@@ -31,7 +31,7 @@ from vehicle_interface.frames import flu_from_frd
 
 from . import codec as mc
 from .autopilot import Autopilot
-from .battery import Battery, BatteryConfig
+from .battery import Battery
 from .clock import HELD, PlantClock
 from .commander import GeofenceBox
 from .config import PlantConfig
@@ -118,10 +118,7 @@ class PlantProcess:
             return None
         fence = None if cfg.fence is None else GeofenceBox(tuple(cfg.fence.north_m), tuple(cfg.fence.east_m),
                                                            cfg.fence.max_height_m)
-        b = cfg.battery
-        battery = None if b is None else Battery(BatteryConfig(b.capacity_mah, int(b.cells), b.full_cell_v,
-                                                               b.empty_cell_v, b.armed_current_a, b.idle_current_a,
-                                                               b.start_remaining_01))
+        battery = None if cfg.battery is None else Battery(cfg.battery)
         ap = Autopilot(cfg.mavlink.dialect, cfg, self.vehicle, fence, battery)
         ap.params.add_listener(self._on_sim_param)
         self.codec.capabilities = (mc.GENERIC_CAPABILITIES | mc.OFFBOARD_CAPABILITIES
@@ -303,14 +300,9 @@ class PlantProcess:
         next_status = self.status_every_frames
         flush_every = next_flush = self.flush_every_frames
         while self._stop_signal is None and (n is None or k < n):
-            deadline = t0 + k * period
-            clock.serve_until(deadline)                          # receive, decode (until the frame is due)
-            if self._stop_signal is not None:
+            t0 = self._serve_until_due(k, t0, period)            # receive, decode (until the frame is due)
+            if t0 is None:
                 break
-            now = mono()
-            if now - deadline > 10 * period:                     # suspended or far behind: re-anchor, no burst
-                clock.clock_slips += 1
-                t0 = now - k * period
             clock.count_missed(k - 1)
             if k == 0:                                           # frame 0: sensed and answered in the handshake
                 clock.sent(0, first.time_usec, answered=True)
@@ -337,6 +329,19 @@ class PlantProcess:
             clock.count_missed(k - 1)
         return self._end(stopped)
 
+    def _serve_until_due(self, k: int, t0: float, period: float):
+        """Serve the link until frame k is due at t0 + k period (wall); None if a stop signal came, else t0,
+        re-anchored when the loop is suspended or far behind (no burst of catch-up frames)."""
+        deadline = t0 + k * period
+        self.clock.serve_until(deadline)
+        if self._stop_signal is not None:
+            return None
+        now = time.monotonic()
+        if now - deadline > 10 * period:
+            self.clock.clock_slips += 1
+            t0 = now - k * period
+        return t0
+
     def _run_vehicle(self) -> int:
         """px4 / ardupilot: realtime from boot, no handshake. Per frame at the frame rate in wall time: serve the
         link (commands, modes, setpoints, parameters, missions -> the autopilot), sense, send the frame and the
@@ -352,14 +357,9 @@ class PlantProcess:
         next_status = self.status_every_frames
         flush_every = next_flush = self.flush_every_frames
         while self._stop_signal is None and (n is None or k < n):
-            deadline = t0 + k * period
-            clock.serve_until(deadline)
-            if self._stop_signal is not None:
+            t0 = self._serve_until_due(k, t0, period)
+            if t0 is None:
                 break
-            now = mono()
-            if now - deadline > 10 * period:                     # suspended or far behind: re-anchor, no burst
-                clock.clock_slips += 1
-                t0 = now - k * period
             fields = fields_from_sensors(plant.sensors())
             link.send_frame(codec.encode_frame(fields), fields)
             t = perf()
