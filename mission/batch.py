@@ -27,6 +27,7 @@ from offboard_ctrl.kinds import ControllerKind
 from vehicle_interface.waypoints import MissionPlan
 from sitl_plant.batch import PlantBatch, WindBatch, telemetry_fields, unsupported_reason
 from sitl_plant.config import PlantConfig, WindConfig
+from sitl_plant.crash import crash_mask, crash_reason
 from vehicle_interface.actuators import ActuatorSetpoint
 from vehicle_interface.vehicle import VehicleParams
 
@@ -50,6 +51,8 @@ class BatchResult:
     guarded: np.ndarray       # (B,) singularity-guarded control steps
     weights: list             # per member {channel: {'final', 'max', 'growing'}} (SF-iDOBC), else {}
     errors: dict | None       # record_errors: {channel: (frames, n, B)} of e = w - w_m
+    crash: list               # per member None or (t_s, reason): sitl_plant.crash, as mission.inprocess.Flight.crash
+    frames: np.ndarray        # (B,) frames flown: to the crash frame included, as the scalar flight stops there
 
 
 def batch_unsupported(plant_cfg: PlantConfig, ctrl_cfg: ControllerConfig) -> str | None:
@@ -109,6 +112,7 @@ def fly_batch(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: Controll
         return np.array([s[0], s[1], s[2], s[8]])
 
     q_prev = outputs()
+    crashes = _Crashes(plant_cfg.crash, b, frames)
     for k in range(frames):
         meas = _f32(telemetry_fields(plant.sensors()))
         thrust, torque = ctrl.step(meas, refs[k])
@@ -129,8 +133,10 @@ def fly_batch(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: Controll
         plant.step_frame()
         q = outputs()
         r = ref_arr[k].reshape(4, 1)
-        iae += ((times[k + 1] - times[k]) * 0.5) * (np.abs(r - q_prev) + np.abs(r - q))
+        step = ((times[k + 1] - times[k]) * 0.5) * (np.abs(r - q_prev) + np.abs(r - q))
+        iae += crashes.stopped(step)
         q_prev = q
+        crashes.check(k, plant, ctrl)
         if on_progress is not None and ((k + 1) % 500 == 0 or k + 1 == frames):
             on_progress((k + 1) / frames)
     axes = ("x", "y", "z", "psi")
@@ -140,7 +146,48 @@ def fly_batch(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: Controll
     if record_errors:
         errors = {ch: err_xyz[:, :, i, :] for i, ch in enumerate("xyz")}
         errors["psi"] = err_psi
-    return BatchResult(iae_list, ctrl.held_steps.copy(), ctrl.guarded_steps.copy(), weights, errors)
+    held, guarded = crashes.steps(ctrl)
+    return BatchResult(iae_list, held, guarded, weights, errors, crashes.crash, crashes.flown)
+
+
+class _Crashes:
+    """sitl_plant.crash per member after each frame: crash_mask (and the plant's crash touchdowns) flag, the scalar
+    crash_reason decides and says why (one text for both engines); a member crashes once."""
+
+    def __init__(self, limits, b: int, frames: int):
+        self.limits = limits
+        self.crashed = np.zeros(b, bool)
+        self.any = False
+        self.crash = [None] * b            # (t_s, reason)
+        self.flown = np.full(b, frames)     # frames flown, the crash frame included
+        self.counts = {}                    # member: (held, guarded) control steps at its crash
+
+    def stopped(self, iae_step: np.ndarray) -> np.ndarray:
+        """The frame's IAE increment (4, B) with the crashed members' zeroed: their IAE stops at the crash."""
+        if self.any:
+            iae_step[:, self.crashed] = 0.0
+        return iae_step
+
+    def steps(self, ctrl: ControllerBatch):
+        """(held, guarded) control steps per member, a crashed member's counted up to its crash."""
+        held, guarded = ctrl.held_steps.copy(), ctrl.guarded_steps.copy()
+        for j, (h, g) in self.counts.items():
+            held[j], guarded[j] = h, g
+        return held, guarded
+
+    def check(self, k: int, plant: PlantBatch, ctrl: ControllerBatch):
+        lim = self.limits
+        new = crash_mask(plant.state, lim.box, lim.max_tilt_deg)
+        if self.any or plant.touchdowns_seen:
+            new = (new | plant.touchdown_crash) & ~self.crashed
+        if not new.any():
+            return
+        for j in np.flatnonzero(new):
+            reason = crash_reason(plant.state[:, j].tolist(), plant.touchdowns[j], lim.box, lim.max_tilt_deg)
+            if reason is not None:
+                self.crashed[j], self.any = True, True
+                self.crash[j], self.flown[j] = (plant.time_us * 1e-6, reason), k + 1
+                self.counts[j] = (ctrl.held_steps[j], ctrl.guarded_steps[j])
 
 
 def _weight_growth(members, w_early, w_late, w_final, w_max, quarter: int, frames: int) -> list:
@@ -163,9 +210,11 @@ def _weight_growth(members, w_early, w_late, w_final, w_max, quarter: int, frame
     return weights
 
 
-def centres_from_errors(errors: dict, seeds, ctrl_cfg: ControllerConfig) -> list:
-    """inprocess.centres_from_errors per seed: column j of errors[ch] belongs to seeds[j]."""
-    return [inprocess_centres({ch: np.ascontiguousarray(e[:, :, j]) for ch, e in errors.items()}, seed, ctrl_cfg)
+def centres_from_errors(errors: dict, seeds, ctrl_cfg: ControllerConfig, frames=None) -> list:
+    """inprocess.centres_from_errors per seed: column j of errors[ch] belongs to seeds[j]; with `frames`, only
+    its first frames[j] rows (a crashed training flight's, as the scalar one stops at the crash)."""
+    n = [None] * len(seeds) if frames is None else [int(f) for f in frames]
+    return [inprocess_centres({ch: np.ascontiguousarray(e[:n[j], :, j]) for ch, e in errors.items()}, seed, ctrl_cfg)
             for j, seed in enumerate(seeds)]
 
 
@@ -174,7 +223,7 @@ def train_centres_batch(plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, plan, seeds)
     k-means per seed with its own Generator (seed + kmeans_seed_offset)."""
     flights = fly_batch(plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle,
                         [Member(ControllerKind.SF, training_seed(s)) for s in seeds], plan, record_errors=True)
-    return centres_from_errors(flights.errors, seeds, ctrl_cfg)
+    return centres_from_errors(flights.errors, seeds, ctrl_cfg, flights.frames)
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -224,18 +273,21 @@ def run_batch_task(task: BatchTask, on_progress=None) -> list:
     first = fly_batch(*args, members, plan, record_errors=list(range(n_plain, n_plain + len(seeds))) if idobc else False,
                       on_progress=stage(0.0))
     out = [{"tag": task.tag, "role": "seed", "seed": s, "iae": {}, "weights": {}, "held": {}, "guarded": {},
-            "wind_mismatch_m_s": 0.0} for s in seeds]
+            "wind_mismatch_m_s": 0.0, "crashed": {}} for s in seeds]
 
     def put(res, j, kind, r):
         r["iae"][kind] = {a: res.iae[j][a] for a in task.axes}
         r["held"][kind], r["guarded"][kind] = int(res.held[j]), int(res.guarded[j])
-        if kind == ControllerKind.SF_IDOBC:
+        if res.crash[j] is not None:        # as mission.compare.run_compare_job: NaN, and the crash is reported
+            r["iae"][kind] = {a: math.nan for a in task.axes}
+            r["crashed"][kind] = {"t_s": res.crash[j][0], "reason": res.crash[j][1]}
+        elif kind == ControllerKind.SF_IDOBC:
             r["weights"] = res.weights[j]
 
     for j in range(n_plain):
         put(first, j, members[j].kind, out[j // len(plain)])
     if idobc:
-        centres = centres_from_errors(first.errors, seeds, task.ctrl_cfg)
+        centres = centres_from_errors(first.errors, seeds, task.ctrl_cfg, first.frames[n_plain:n_plain + len(seeds)])
         second = fly_batch(*args, [Member(ControllerKind.SF_IDOBC, s, c) for s, c in zip(seeds, centres)], plan,
                            on_progress=stage(0.5))
         for j in range(len(seeds)):
@@ -245,8 +297,8 @@ def run_batch_task(task: BatchTask, on_progress=None) -> list:
             r[key] = {c: r[key][c] for c in task.controllers}
     if task.floor_seed is not None:
         j = len(members) - 1
-        out.append({"tag": task.tag, "role": "floor", "seed": task.floor_seed,
-                    "iae": {"SF": {a: first.iae[j][a] for a in task.axes}}, "weights": {},
-                    "held": {"SF": int(first.held[j])}, "guarded": {"SF": int(first.guarded[j])},
-                    "wind_mismatch_m_s": 0.0})
+        floor = {"tag": task.tag, "role": "floor", "seed": task.floor_seed, "iae": {}, "weights": {}, "held": {},
+                 "guarded": {}, "wind_mismatch_m_s": 0.0, "crashed": {}}
+        put(first, j, ControllerKind.SF, floor)
+        out.append(floor)
     return out

@@ -96,7 +96,7 @@ def run_compare_job(cj: CompareJob) -> dict:
             out["crashed"][kind] = {"t_s": flight.crash[0], "reason": flight.crash[1]}
         out["iae"][kind] = {a: iae[a] for a in cj.axes}
         out["held"][kind], out["guarded"][kind] = int(flight.held_steps), int(flight.guarded_steps)
-        if kind == ControllerKind.SF_IDOBC:
+        if kind == ControllerKind.SF_IDOBC and flight.crash is None:   # a crashed flight's weights say nothing
             out["weights"] = {ch: ex.weight_growth(v) for ch, v in flight.monitor.items()}
         wind = np.column_stack([flight.log[c] for c in WIND_COLUMNS])
         if wind0 is None:

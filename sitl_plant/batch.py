@@ -8,6 +8,10 @@ initial state, then its normals in C order): the wind forces are the scalar ones
 state differs from the scalar one by the last-bit differences of numpy's sin/cos against the math module's
 (tests/test_batch.py measures the agreement).
 
+Ground: the batch keeps the z clamp (no landed state: its flights are not meant to reach the ground) but records
+a touchdown per member where a step crosses z = 0 from above moving down, classified by sitl_plant.ground as the
+scalar model does (`touchdowns`, `touchdown_crash`), so a crash touchdown is reported as one (docs/ground.md).
+
 Supported: fidelity paper, couplings force and matched, IMU noise and bias, advection mean_wind (the gusts
 depend on the seed only). `unsupported_reason` says why a configuration needs the scalar PlantSim instead
 (fidelity rigid_body; advection air_relative, where the gusts depend on each vehicle's own motion).
@@ -24,6 +28,7 @@ from vehicle_interface.vehicle import VehicleParams
 from vehicle_interface.actuators import ActuatorSetpoint
 from vehicle_interface.frames import zup_from_ned
 
+from .ground import touchdown
 from .models import matched_input_disturbance
 from .plant import dryden_params_for
 
@@ -167,6 +172,9 @@ class PlantBatch:
         self._identity_src = wind.n_sources == b and np.array_equal(self.src, np.arange(b))
         self.state = np.repeat(np.asarray(start_state, float).reshape(12, 1), b, axis=1)
         self.time_us = 0
+        self.touchdowns = [[] for _ in range(b)]     # per member, sitl_plant.ground.Touchdown, oldest first
+        self.touchdown_crash = np.zeros(b, bool)      # a crash touchdown so far
+        self.touchdowns_seen = False                  # any member's
         self.dt_s = 1.0 / cfg.physics_rate_hz
         self._dt_us = int(round(1e6 / cfg.physics_rate_hz))
         p = vehicle
@@ -216,10 +224,12 @@ class PlantBatch:
         u = self._matched_inputs(force) if self.matched else self.u_cmd
         if self.matched:
             force = None
-        self.state = self._rk4(self.state, u, force, self.dt_s)
+        before = self.state
+        self.state = self._rk4(before, u, force, self.dt_s)
         s = self.state
         below = s[2] < 0.0
         if below.any():
+            self._touch(np.flatnonzero(below & (s[5] <= 0.0) & (before[2] > 0.0)))
             s[2] = np.where(below, 0.0, s[2])
             s[5] = np.where(below, np.maximum(s[5], 0.0), s[5])
         if self.matched:
@@ -230,6 +240,17 @@ class PlantBatch:
             self.offset = np.array([off + rate * dt, rate])
         self.time_us += self._dt_us
         self.wind.advance()
+
+    def _touch(self, members):
+        """Record a sitl_plant.ground.Touchdown for each member that reached the ground in this step (from above,
+        moving down), as the scalar ground model does; the clamp then keeps it at z >= 0 (no landed state)."""
+        s, t_s = self.state, (self.time_us + self._dt_us) * 1e-6
+        for j in members:
+            td = touchdown(t_s, s[0:3, j].tolist(), s[3:6, j].tolist(),
+                           math.cos(s[6, j]) * math.cos(s[7, j]), self.cfg.ground)
+            self.touchdowns[j].append(td)
+            self.touchdowns_seen = True
+            self.touchdown_crash[j] |= td.crash
 
     def step_frame(self):
         for _ in range(self.cfg.physics_steps_per_frame):

@@ -61,6 +61,17 @@ def classify(speed_m_s: float, tilt: float, cfg) -> tuple[bool, str]:
     return False, f"within limits (speed <= {cfg.crash_speed_m_s:g} m/s, tilt <= {cfg.crash_tilt_deg:g} deg)"
 
 
+def touchdown(t_s: float, pos_zup_m, vel_zup_m_s, up_z: float, cfg) -> Touchdown:
+    """The Touchdown of a vehicle reaching the ground at `pos_zup_m` (its x, y: where it rests) moving at
+    `vel_zup_m_s` with body-up z component `up_z`, classified against cfg (a GroundConfig)."""
+    vx, vy, vz = vel_zup_m_s
+    speed = math.sqrt(vx * vx + vy * vy + vz * vz)
+    tilt = tilt_deg(up_z)
+    crash, reason = classify(speed, tilt, cfg)
+    north, east, _ = ned_from_zup(pos_zup_m)
+    return Touchdown(t_s, speed, tilt, (north, east, 0.0), crash, reason)   # it rests at down = 0
+
+
 def lifts_off(thrust_n: float, weight_n: float, force_z_n: float) -> bool:
     """A levelled landed vehicle leaves the ground when thrust - weight + F_z > 0 (N)."""
     return thrust_n - weight_n + force_z_n > 0.0
@@ -81,12 +92,7 @@ class GroundContact:
     def touch(self, t_s: float, pos_zup_m, vel_zup_m_s, up_z: float) -> Touchdown:
         """Record the touchdown of a vehicle at `pos_zup_m` (its x, y: where it rests) moving at `vel_zup_m_s`
         with body-up z component `up_z`; from now on it is landed."""
-        vx, vy, vz = vel_zup_m_s
-        speed = math.sqrt(vx * vx + vy * vy + vz * vz)
-        tilt = tilt_deg(up_z)
-        crash, reason = classify(speed, tilt, self.cfg)
-        north, east, _ = ned_from_zup(pos_zup_m)
-        td = Touchdown(t_s, speed, tilt, (north, east, 0.0), crash, reason)   # it rests at down = 0
+        td = touchdown(t_s, pos_zup_m, vel_zup_m_s, up_z, self.cfg)
         self.touchdowns.append(td)
         self.landed = True
         return td

@@ -291,3 +291,44 @@ def test_batch_task_progress_is_reported_as_it_flies(configs):
     cmp.run_jobs(tasks, None, progress=lambda d, t: calls.append((d, t)))
     assert calls[0] == (0, 3) and calls[-1] == (3, 3) and any(0 < d < 3 for d, _ in calls)
     assert [d for d, _ in calls] == sorted(d for d, _ in calls)
+
+
+def test_a_crashed_member_is_reported_as_the_scalar_flight_reports_it(configs):
+    """Members pushed into the ground (30 N down) and over (12 N sideways) crash in the batch at the scalar
+    flight's time with its reason; the IAE of the others is bit-identical to the batch without the pushes."""
+    plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = configs
+    plan = resolve_mission("hover")
+    down = replace(plant_cfg.wind, constant_force_ned_n=(0.0, 0.0, 30.0))
+    side = replace(plant_cfg.wind, constant_force_ned_n=(12.0, 0.0, 0.0))
+    pushed = [Member("SF", 1), Member("SF", 2, wind=down), Member("SF-DOBC", 3), Member("SF-DOBC", 4, wind=side)]
+    calm = [replace(m, wind=None) for m in pushed]
+    res = fly_batch(plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, pushed, plan, duration_s=1.0)
+    ref = fly_batch(plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, calm, plan, duration_s=1.0)
+    assert ref.crash == [None] * 4 and res.crash[0] is None and res.crash[2] is None
+    assert res.iae[0] == ref.iae[0] and res.iae[2] == ref.iae[2]
+    for j, wind, what in ((1, down, "ground impact: crashed at t="), (3, side, "tilt ")):
+        flight = fly(replace(plant_cfg, wind=wind), vehicle, ctrl_cfg, ctrl_vehicle, pushed[j].kind, plan,
+                     pushed[j].seed, duration_s=1.0)
+        assert flight.crash is not None and flight.crash[1].startswith(what)
+        assert res.crash[j] == flight.crash
+        assert res.frames[j] == len(flight.log["time_s"]) - 1 < 500
+        assert res.held[j] == flight.held_steps and res.guarded[j] == flight.guarded_steps
+        assert all(close(res.iae[j][a], v) for a, v in iae_per_axis(flight.log, plan).items())
+    assert res.frames[0] == res.frames[2] == 500
+
+
+def test_batch_and_scalar_comparisons_print_the_same_crash_warnings(configs):
+    """compare --engine batch and --engine scalar on a crashing setup: the same crashed seeds, NaN IAE, the
+    same CRASHED warnings (the training flights crash too: k-means on what they flew)."""
+    plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle = configs
+    plant_cfg = replace(plant_cfg, wind=replace(plant_cfg.wind, constant_force_ned_n=(12.0, 0.0, 0.0)))
+    plan = short("hover", 1.0)
+    out = {engine: cmp.run_comparison(plan, [1, 2], KINDS, plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle,
+                                      executor="serial", jobs=1, engine=engine) for engine in ("batch", "scalar")}
+    b, s = out["batch"], out["scalar"]
+    crashes = [w for w in s["warnings"] if "CRASHED" in w]
+    assert len(crashes) == 3 and all("CRASHED on 2 of 2 seeds (IAE NaN)" in w for w in crashes)
+    assert b["warnings"] == s["warnings"] and b["status"] == s["status"] == "crashed"
+    assert b["crashed"] == s["crashed"]
+    assert all(math.isnan(v) for c in KINDS for v in b["iae"][c]["x"]["per_seed"])
+    assert "WARNING: " + crashes[0] in cmp.format_text(b)
