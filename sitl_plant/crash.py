@@ -46,7 +46,9 @@ def crash_reason(state, touchdowns, box: FlightBox, max_tilt_deg: float) -> str 
 # against a near-constant 35-50 us). A whole batched frame (B = 150, SF-DOBC, 2 physics steps + controller)
 # took 1.3 ms then, so the scalar rule per member would add 13-40 % to it, the mask 3-4 %.
 # tests/sitl_plant/test_crash.py checks that the two agree on a table of states.
-# (Figures of the first form, with arccos and hypot; this one, comparing cos products, takes 12 vs 18 us at B = 31.)
+# Those mask figures are of a first form with arccos and hypot; this one compares cos products and squared
+# distances: 12 vs 18 us at B = 31, and fly_batch (B = 31, square) took 800-809 us per frame with the check
+# against 780-863 us with it stubbed out (within the machine's noise).
 def crash_mask(states, box: FlightBox, max_tilt_deg: float) -> np.ndarray:
     """(B,) bool: True where column b of `states` (12, B) may crash by crash_reason's state tests (non-finite,
     tilt > max_tilt_deg, outside `box`), and always where it does: the tilt and distance limits are widened by
