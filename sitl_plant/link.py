@@ -121,6 +121,13 @@ class PlantLink:
             if ev.sysid not in self.commanders:
                 self.ignored["wrong_system"] += 1
                 return True
+            if type(ev) in mc.SETPOINT_RECORDS and ev.raw and not mc.is_mavlink2(ev.raw):
+                self.ignored["mavlink1"] += 1
+                return True
+        if type(ev) in _WRITES or (type(ev) is mc.ParamRequest and ev.kind == "set"):
+            if ev.sysid not in self.commanders:   # a parameter or the mission changed by a stranger: ignored
+                self.denied[str(ev.sysid)] = self.denied.get(str(ev.sysid), 0) + 1
+                return True
         if type(ev) is mc.Command:
             self.commands[str(ev.command)] = self.commands.get(str(ev.command), 0) + 1
             if self._deny(ev, addr):
@@ -220,7 +227,10 @@ class PlantLink:
             result = self.set_message_interval(_msg_id(ev.params[0]), ev.params[1])
         elif ev.command == mavlink.MAV_CMD_GET_MESSAGE_INTERVAL:
             msg_id = _msg_id(ev.params[0])
-            extra = codec.message_interval(max(msg_id, 0), self.message_interval_us(msg_id))
+            if 0 <= msg_id <= 0xFFFF:                    # MESSAGE_INTERVAL.message_id is a uint16
+                extra = codec.message_interval(msg_id, self.message_interval_us(msg_id))
+            else:
+                result = mavlink.MAV_RESULT_DENIED
         else:
             result = mavlink.MAV_RESULT_UNSUPPORTED
         self.reply(codec.command_ack(ev.command, result, ev.sysid, ev.compid), addr)
@@ -251,8 +261,8 @@ class PlantLink:
         stream = self._streams_by_id.get(msg_id)
         if stream is None:
             return mavlink.MAV_RESULT_UNSUPPORTED
-        if not math.isfinite(interval_us) or (interval_us < 0 and interval_us != -1):
-            return mavlink.MAV_RESULT_DENIED
+        if not math.isfinite(interval_us) or (interval_us < 0 and interval_us != -1) or interval_us > 2**31 - 1:
+            return mavlink.MAV_RESULT_DENIED              # MESSAGE_INTERVAL.interval_us is an int32
         stream[0] = stream[4] if interval_us == 0 else 0 if interval_us == -1 else max(1, int(round(interval_us)))
         now = self._last_fields.time_usec if self._last_fields is not None else 0
         self._enable_streams(now)
@@ -430,6 +440,9 @@ _NAMES = {mc.SetAttitudeTarget: "SET_ATTITUDE_TARGET", mc.SetPositionTargetLocal
 _AUTOPILOT_RECORDS = frozenset((mc.Command, mc.SetMode, mc.ParamRequest, mc.MissionRequest, *mc.SETPOINT_RECORDS,
                                 mp.MissionCount, mp.MissionRequestItem, mp.MissionItemMsg, mp.MissionAck,
                                 mp.MissionClearAll, mp.MissionSetCurrent))
+
+
+_WRITES = (mp.MissionCount, mp.MissionItemMsg, mp.MissionClearAll, mp.MissionSetCurrent)   # change the plan
 
 
 def _msg_id(param: float) -> int:

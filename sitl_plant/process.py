@@ -190,6 +190,8 @@ class PlantProcess:
     def set_armed(self, armed: bool):
         plant = self.plant
         plant.armed = armed
+        if not armed and self.autopilot is not None:          # the vehicle dialects report the commander's state
+            self.autopilot.commander.armed = False
         if not armed:
             plant.apply_setpoint(ActuatorSetpoint(0.0, (0.0, 0.0, 0.0)))     # disarmed: zero thrust and torques now
         self.clock.latest_dirty = True
