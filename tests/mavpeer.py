@@ -243,3 +243,14 @@ def stop_process(proc: subprocess.Popen, timeout: float = 5.0):
                 proc.wait()
     out, err = proc.communicate()
     return out, err
+
+
+def memory_net():
+    """plant (1), controller (2) and GCS (3) MemoryTransport endpoints on one in-memory network."""
+    from vehicle_interface.transport import MemoryTransport
+    names = (("plant", 1), ("ctrl", 2), ("gcs", 3))
+    ts = [MemoryTransport(n) for n in names]
+    net = {n: t for n, t in zip(names, ts)}
+    for t in ts:
+        t._network = net
+    return ts

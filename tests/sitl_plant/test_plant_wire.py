@@ -15,7 +15,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavpeer import MavPeer, free_udp_port, start_plant, stop_process
+from mavpeer import MavPeer, free_udp_port, memory_net, start_plant, stop_process
 from sitl_plant import codec as mc
 from sitl_plant.commander import ATT_IGNORE_THRUST, POS_IGNORE_ACCELERATION, POS_IGNORE_YAW
 from sitl_plant.config import load_plant_config
@@ -23,7 +23,6 @@ from sitl_plant.link import PlantLink
 from sitl_plant.logs import TlogWriter
 from sitl_plant.telemetry import TelemetryFields
 from vehicle_interface.geo import FlatEarth
-from vehicle_interface.transport import MemoryTransport
 
 CFG = load_plant_config()
 FIELDS = TelemetryFields(1_234_000, (10.0, -5.0, -2.5), (3.0, 4.0, -0.5), (1.0, 0.0, 0.0, 0.0), (0.1, 0.2, 0.3),
@@ -166,21 +165,11 @@ class Vehicle:
         return None
 
 
-def _net():
-    """plant, controller and GCS endpoints on one in-memory network."""
-    names = (("plant", 1), ("ctrl", 2), ("gcs", 3))
-    ts = [MemoryTransport(n) for n in names]
-    net = {n: t for n, t in zip(names, ts)}
-    for t in ts:
-        t._network = net
-    return ts
-
-
 @pytest.fixture
 def wire(tmp_path):
     cfg = dataclasses.replace(CFG, mavlink=dataclasses.replace(CFG.mavlink, controller_address="ctrl:2",
                                                                gcs_address="gcs:3"))
-    plant, ctrl, gcs = _net()
+    plant, ctrl, gcs = memory_net()
     tlog = TlogWriter(tmp_path / "t.tlog", now_us=lambda: 0)
     link = PlantLink(cfg, plant, mc.PlantCodec(cfg.mavlink), tlog, Vehicle())
     yield link, ctrl, gcs

@@ -8,28 +8,19 @@ import dataclasses
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavpeer import memory_net
 from sitl_plant.config import load_plant_config
 from sitl_plant.process import PlantProcess, RunOptions
-from vehicle_interface.transport import MemoryTransport
 from vehicle_interface.vehicle import load_vehicle
 
 CFG = load_plant_config()
-
-
-def _net():
-    names = (("plant", 1), ("ctrl", 2), ("gcs", 3))
-    ts = [MemoryTransport(n) for n in names]
-    net = {n: t for n, t in zip(names, ts)}
-    for t in ts:
-        t._network = net
-    return ts
 
 
 @pytest.fixture
 def px4(tmp_path):
     mav = dataclasses.replace(CFG.mavlink, dialect="px4", controller_address="ctrl:2", gcs_address="gcs:3")
     cfg = dataclasses.replace(CFG, mavlink=mav, clock=dataclasses.replace(CFG.clock, mode="realtime"))
-    plant_t, ctrl_t, gcs_t = _net()
+    plant_t, ctrl_t, gcs_t = memory_net()
     proc = PlantProcess(cfg, load_vehicle(), RunOptions(start_ned_m=(0.0, 0.0, 0.0), log_dir=tmp_path),
                         plant_t)
     yield proc, gcs_t
