@@ -170,9 +170,15 @@ def _die_with_parent():
 
 
 def _start(name: str, args: list[str], run_dir: Path, cpu: int | None = None, env: dict | None = None) -> Child:
-    """Start `python -m args...`, its stdout and stderr through a pipe into <run_dir>/<name>.out and the
-    Child's tail (_tee); `cpu`: pin it to that CPU (Linux), see fly_two_process; `env`: its environment
-    (None: ours)."""
+    """Start `python -m args...` (start_exec)."""
+    return start_exec(name, [sys.executable, "-m", *args], run_dir, cpu, env)
+
+
+def start_exec(name: str, argv: list[str], run_dir: Path, cpu: int | None = None, env: dict | None = None,
+               cwd: Path | None = None) -> Child:
+    """Start `argv` in its own process group (stopped with it, and when the launcher dies), its stdout and
+    stderr through a pipe into <run_dir>/<name>.out and the Child's tail (_tee); `cpu`: pin it to that CPU
+    (Linux), see fly_two_process; `env`: its environment (None: ours); `cwd`: its folder (None: ours)."""
     out_path = run_dir / f"{name}.out"
 
     def setup():
@@ -181,7 +187,7 @@ def _start(name: str, args: list[str], run_dir: Path, cpu: int | None = None, en
             os.sched_setaffinity(0, {cpu})
 
     linux = sys.platform.startswith("linux")
-    proc = subprocess.Popen([sys.executable, "-m", *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=cwd,
                             stdin=subprocess.DEVNULL, start_new_session=True, preexec_fn=setup if linux else None,
                             env=env)
     child = Child(name, proc, out_path)
@@ -625,10 +631,16 @@ def cmd_fly(args) -> int:
             progress(f"fly: wind from {args.plant_config}: turbulence "
                      f"{load_plant_config(args.plant_config).wind.turbulence} (no --wind given; the packaged "
                      "flight uses --wind light)")
-        res = fly_two_process(args.mission, args.controller, args.clock, wind, args.coupling, args.seed,
-                              args.log_dir, args.plant_config, args.controller_config, args.timeout_s, progress,
-                              args.lockstep_wait, adaptation, args.activation, args.tlog_frames,
-                              None if args.json else sys.stderr, not args.no_signing)
+        if args.autopilot:
+            from .autopilot_flight import fly_autopilot
+            res = fly_autopilot(args.mission, args.autopilot, args.autopilot_binary, args.controller, wind,
+                                args.coupling, args.seed, args.log_dir, args.plant_config, args.controller_config,
+                                args.timeout_s, progress, adaptation, args.activation, args.target)
+        else:
+            res = fly_two_process(args.mission, args.controller, args.clock, wind, args.coupling, args.seed,
+                                  args.log_dir, args.plant_config, args.controller_config, args.timeout_s, progress,
+                                  args.lockstep_wait, adaptation, args.activation, args.tlog_frames,
+                                  None if args.json else sys.stderr, not args.no_signing)
     except LaunchError as exc:
         print(f"sitl-mission fly: {exc}", file=sys.stderr)
         return 2 if isinstance(exc, LaunchUsageError) else 1
@@ -644,9 +656,12 @@ def cmd_fly(args) -> int:
         out = sys.stdout
         law = f" (adaptation {res['adaptation']})" if res["controller"] == ControllerKind.SF_IDOBC else ""
         score = "IAE" if status == "completed" else f"{status_text}; IAE up to the end (not a score)"
-        print(f"{res['experiment']} mission, {res['controller']}{law}, clock {args.clock}, wind {res['wind']}, "
+        how = f"autopilot {res['autopilot']}" if args.autopilot else f"clock {args.clock}"
+        print(f"{res['experiment']} mission, {res['controller']}{law}, {how}, wind {res['wind']}, "
               f"coupling {res['coupling']}, seed {args.seed}: {score} "
               + ", ".join(f"{k} {v:.4f}" for k, v in res["iae"].items()))
+        if args.autopilot:
+            print(f"  scored from {res['scored_from']}")
     if status != "completed":
         print(f"sitl-mission fly: {status_text}", file=sys.stderr)
     base = res["baseline_iae"]
@@ -695,4 +710,14 @@ def register(sub):
     f.add_argument("--no-signing", action="store_true",
                    help="fly unsigned (default: MAVLink 2 signing with a fresh random key per flight, given to both "
                         "processes in their environment)")
+    f.add_argument("--autopilot", choices=("ardupilot", "px4"), default=None,
+                   help="fly through a real autopilot's SITL instead of the native thrust/torque plant: ardupilot = "
+                        "ArduCopter in GUIDED_NOGPS with sitl-plant as its JSON physics (scored from the plant's "
+                        "ground truth); px4 = PX4 OFFBOARD with its SIH physics (scored from PX4's "
+                        "LOCAL_POSITION_NED); default: neither (docs/real_autopilot.md)")
+    f.add_argument("--autopilot-binary", default=None, metavar="PATH",
+                   help="the firmware executable (default: arducopter / px4 on PATH); ArduPilot's copter.parm and "
+                        "json_quadx.parm must be beside it, PX4's etc/ one folder above it")
+    f.add_argument("--target", default=None, metavar="FILE",
+                   help="with --autopilot: offboard-ctrl's target config (default: the packaged one of the autopilot)")
     f.set_defaults(func=cmd_fly)

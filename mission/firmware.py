@@ -1,0 +1,144 @@
+"""The real autopilot firmware as a child of `sitl-mission fly --autopilot`: where it is, how it is started.
+
+ArduCopter SITL (`arducopter`, with ArduPilot's SITL parameter files copter.parm and json_quadx.parm beside it)
+runs its physics over ArduPilot's JSON interface, served by `sitl-plant --physics-for ardupilot-json`; PX4 SITL
+(`px4`, built with SIH, its rootfs `etc/` one folder up from the binary, as `make px4_sitl` and the prebuilt tgz
+lay it out) runs its own SIH physics. Facts (ports, instances, environment): ../shared/autopilots/README.md and
+docs/real_autopilot.md. No process is started here: this module builds command lines and picks free instances;
+mission.launcher starts and stops them.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+from dataclasses import dataclass
+from pathlib import Path
+
+ARDUPILOT, PX4 = "ardupilot", "px4"
+AUTOPILOTS = (ARDUPILOT, PX4)
+EXECUTABLE = {ARDUPILOT: "arducopter", PX4: "px4"}
+ARDUPILOT_DEFAULTS = ("copter.parm", "json_quadx.parm")     # ArduPilot's SITL copter file, then quad X for JSON
+MAX_INSTANCES = 10          # PX4 shares its offboard port above 9 instances; ArduPilot's -I is not limited
+
+
+class FirmwareError(ValueError):
+    """The firmware cannot be found or used; one line saying what is missing and how to get it."""
+
+
+HOW_TO_GET = {ARDUPILOT: "build it from source (./waf configure --board sitl && ./waf copter: build/sitl/bin/arducopter; "
+                         "copter.parm from Tools/autotest/default_params) or unpack the prebuilt SITL tgz, see "
+                         "docs/real_autopilot.md",
+              PX4: "build it from source (make px4_sitl: build/px4_sitl_default/bin/px4) or unpack the prebuilt "
+                   "SITL tgz, see docs/real_autopilot.md"}
+
+
+@dataclass(frozen=True)
+class Firmware:
+    """An autopilot build: `binary` the executable; ArduPilot: `defaults` its parameter files; PX4: `rootfs_etc`
+    the `etc/` folder its start-up scripts live in."""
+    kind: str
+    binary: Path
+    defaults: tuple = ()
+    rootfs_etc: Path | None = None
+
+
+def find_firmware(kind: str, binary: str | os.PathLike | None = None, which=shutil.which) -> Firmware:
+    """The `kind` firmware at `binary`, else `arducopter` / `px4` on PATH; FirmwareError (one line) if absent."""
+    if kind not in AUTOPILOTS:
+        raise FirmwareError(f"--autopilot {kind!r}: expected one of {', '.join(AUTOPILOTS)}")
+    if binary is None:
+        found = which(EXECUTABLE[kind])
+        if found is None:
+            raise FirmwareError(f"--autopilot {kind}: no {EXECUTABLE[kind]!r} on PATH and no --autopilot-binary; "
+                                f"{HOW_TO_GET[kind]}")
+        path = Path(found)
+    else:
+        path = Path(binary)
+        if not path.is_file():
+            raise FirmwareError(f"--autopilot-binary {binary}: no such file; {HOW_TO_GET[kind]}")
+    if not os.access(path, os.X_OK):
+        raise FirmwareError(f"{path}: not executable (chmod +x it)")
+    path = path.resolve()              # PX4's etc/ is found from the real binary, not from a symlink on PATH
+    if kind == ARDUPILOT:
+        defaults = tuple(path.parent / name for name in ARDUPILOT_DEFAULTS)
+        missing = [p.name for p in defaults if not p.is_file()]
+        if missing:
+            raise FirmwareError(f"{path}: {' and '.join(missing)} not beside the binary (ArduPilot's SITL copter "
+                                f"parameter file, and one setting FRAME_CLASS 1, FRAME_TYPE 1 for quad X; see "
+                                f"docs/real_autopilot.md)")
+        return Firmware(kind, path, defaults)
+    etc = path.parent.parent / "etc"
+    if not (etc / "init.d-posix" / "rcS").is_file():
+        raise FirmwareError(f"{path}: no PX4 rootfs at {etc} (expected etc/init.d-posix/rcS one folder above "
+                            f"bin/px4, as make px4_sitl builds it)")
+    return Firmware(kind, path, rootfs_etc=etc)
+
+
+def ardupilot_ports(instance: int) -> dict:
+    """ArduCopter SITL's local ports for `-I instance`: {'tcp': [...], 'udp': [...]} (10 per instance): MAVLink
+    SERIAL0/1/2 on TCP 5760/5762/5763, the JSON physics it sends to (9002, the plant binds it) and binds
+    (9003), RC input (5501)."""
+    k = 10 * instance
+    return {"tcp": [5760 + k, 5762 + k, 5763 + k], "udp": [9002 + k, 9003 + k, 5501 + k]}
+
+
+def px4_ports(instance: int) -> dict:
+    """PX4 SITL's local ports for `-i instance` (etc/init.d-posix/px4-rc.mavlink): the offboard link sends from
+    14580 to 14540 (the controller binds it), the GCS link binds 18570, the payload, gimbal and SIH display
+    links 14280, 13030, 19450; each + instance."""
+    return {"tcp": [], "udp": [p + instance for p in (14540, 14580, 18570, 14280, 13030, 19450)]}
+
+
+def port_free(port: int, kind: int) -> bool:
+    """True if `port` can be bound on every interface now (kind socket.SOCK_STREAM or SOCK_DGRAM)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        try:
+            s.bind(("0.0.0.0", port))
+        except OSError:
+            return False
+    return True
+
+
+def free_instance(kind: str, is_free=port_free, limit: int = MAX_INSTANCES) -> int:
+    """The lowest firmware instance whose ports are all free (other SITLs may run on this machine);
+    FirmwareError if none of the first `limit` is."""
+    ports = ardupilot_ports if kind == ARDUPILOT else px4_ports
+    for instance in range(limit):
+        p = ports(instance)
+        if all(is_free(n, socket.SOCK_STREAM) for n in p["tcp"]) and \
+                all(is_free(n, socket.SOCK_DGRAM) for n in p["udp"]):
+            return instance
+    raise FirmwareError(f"no free {kind} SITL instance among the first {limit}: their ports are in use "
+                        f"(other SITL runs on this machine?)")
+
+
+def ardupilot_command(fw: Firmware, instance: int, home: tuple, speedup: float = 1.0) -> list[str]:
+    """ArduCopter SITL with external physics over JSON (the physics process must bind UDP 9002 + 10 instance
+    first), parameters wiped (-w) so each flight starts from the files' defaults; `home` (lat_deg, lon_deg,
+    alt_m): the origin the physics' NED positions are taken from, heading 0."""
+    lat, lon, alt = home
+    return [str(fw.binary), "--model", "JSON:127.0.0.1", "--speedup", f"{speedup:g}", "-I", str(instance), "-w",
+            "--home", f"{lat!r},{lon!r},{alt!r},0", "--defaults", ",".join(str(p) for p in fw.defaults)]
+
+
+def px4_command(fw: Firmware, instance: int) -> list[str]:
+    """PX4 SITL as a daemon (no shell) from the current folder, which must be a fresh run folder (PX4 writes
+    its parameters, dataman and logs there and reads the parameters back on the next start)."""
+    return [str(fw.binary), "-d", "-i", str(instance), str(fw.rootfs_etc)]
+
+
+PX4_ENV = {"PX4_SIM_MODEL": "sihsim_quadx", "PX4_SIMULATOR": "sihsim"}
+
+
+def controller_connect(kind: str, instance: int) -> str:
+    """The connection string offboard-ctrl --link <kind> uses for this instance: ArduCopter's SERIAL0 (TCP;
+    SITL waits for it before it runs), PX4's offboard link (it sends to 14540 + instance)."""
+    if kind == ARDUPILOT:
+        return f"tcp:127.0.0.1:{ardupilot_ports(instance)['tcp'][0]}"
+    return f"udpin:127.0.0.1:{px4_ports(instance)['udp'][0]}"
+
+
+def json_physics_port(instance: int) -> int:
+    """The UDP port the plant binds as ArduCopter's JSON physics for this instance."""
+    return ardupilot_ports(instance)["udp"][0]
