@@ -11,9 +11,10 @@ output). Ports shift with a free firmware instance (mission.firmware.free_instan
 side. The controller runs the operator's handshake (offboard_ctrl.handshake) and exits when the vehicle has
 landed and disarmed; then everything is stopped (process groups, on every exit path).
 
-The mission is flown relative to where the controller switched to offboard (offboard_ctrl's handshake: mission
-time 0 at the mode switch, reference offset by the switch point minus the mission's start); the score undoes
-both shifts (metrics.mission_frame_log) and integrates over the mission's duration.
+The mission is flown relative to where the controller switched to offboard (offboard_ctrl.autopilot_links: mission
+time 0 at the mode switch, the autopilot's local NED shifted so the switch point is the mission's start); the
+controller's summary.json "mission_frame" says both (start_time_s on the autopilot's clock, shift_ned_m), the score
+applies them to the scored log (metrics.mission_frame_log) and integrates over the mission's duration.
 """
 from __future__ import annotations
 
@@ -125,7 +126,7 @@ def _copy_px4_log(px4_dir: Path, run: Path) -> None:
 
 
 def _plant_args(plant_cfg, seed: int, port: int, run: Path, plant_config: str | None) -> list:
-    args = ["sitl_plant.cli", "--physics-for", "ardupilot-json", "--json-port", str(port), "--seed", str(seed),
+    args = ["sitl_plant.cli", "--physics-for", "ardupilot-json", "--listen-port", str(port), "--seed", str(seed),
             "--wind", plant_cfg.wind.turbulence, "--coupling", plant_cfg.coupling, "--log-dir", str(run / "plant")]
     return args + (["--config", plant_config] if plant_config else [])
 
@@ -224,7 +225,7 @@ def _score(autopilot, plan, controller, ctrl_cfg, plant_cfg, run: Path, ctrl_cod
         raise LaunchError(f"flight failed: controller exited with code {ctrl_code}{_signal_note(ctrl_code)}; its "
                           f"last output:\n{_tail(run / 'controller.out')}")
     plant_summary = _read_json(run / "plant" / "summary.json") if autopilot == fw.ARDUPILOT else {}
-    window = ctrl_summary.get("mission_window") or {}
+    window = ctrl_summary.get("mission_frame") or {}
     iae = {k: math.nan for k in ("x", "y", "z")}
     if autopilot == fw.ARDUPILOT:
         source, log_path = "the plant's ground truth", run / "plant" / GROUNDTRUTH
@@ -234,7 +235,7 @@ def _score(autopilot, plan, controller, ctrl_cfg, plant_cfg, run: Path, ctrl_cod
             run / "controller" / CONTROLLER
         log = read_controller(run / "controller")
     if window and log is not None:
-        framed = mission_frame_log(log, window["start_time_s"], window["offset_ned_m"], plan.duration_s)
+        framed = mission_frame_log(log, window["start_time_s"], window["shift_ned_m"], plan.duration_s)
         if len(framed["time_s"]) > 1:
             iae = iae_per_axis(framed, plan, include_psi=False)
     status, text = _status(ctrl_code, ctrl_summary, iae)
@@ -242,7 +243,7 @@ def _score(autopilot, plan, controller, ctrl_cfg, plant_cfg, run: Path, ctrl_cod
     write_json_atomic(run / RESULTS, {"iae": iae, "status": status, "status_text": text, "autopilot": autopilot,
                                       "instance": instance, "scored_from": source, "controller": controller,
                                       "handshake": ctrl_summary.get("handshake"),
-                                      "mission_window": window or None, "wall_time_s": wall_s,
+                                      "mission_frame": window or None, "wall_time_s": wall_s,
                                       "package_version": package_version(), "git_commit": git_commit(),
                                       "command_line": list(sys.argv)},
                       indent=2, sort_keys=True, allow_nan=True)

@@ -146,6 +146,10 @@ class Child:
 
     def _stop(self):
         if self.proc.poll() is not None:
+            try:                    # the leader is gone; what it started in its group (a firmware's helpers) is not
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
             return
         try:
             os.killpg(self.proc.pid, signal.SIGTERM)

@@ -35,15 +35,15 @@ def iae_per_axis(log: dict, plan, include_psi: bool = True, from_s: float = 0.0)
     return out
 
 
-def mission_frame_log(log: dict, start_time_s: float, offset_ned_m, duration_s: float) -> dict:
-    """The rows of `log` (time_s, pos_n_m, pos_e_m, pos_d_m, ...) in the mission's own time and place: a mission
-    flown from `start_time_s` on (the autopilot's clock at the mode switch) relative to where it switched,
-    reference(t) = plan(t - start_time_s) + offset_ned_m. Returns time_s - start_time_s and pos - offset for
-    0 <= t <= duration_s, the other columns as they are, so iae_per_axis scores it against the plan itself."""
+def mission_frame_log(log: dict, start_time_s: float, shift_ned_m, duration_s: float) -> dict:
+    """The rows of `log` (time_s, pos_n_m, pos_e_m, pos_d_m, ...) in the mission's own time and place, for a
+    mission flown relative to where it began: mission time t - start_time_s (the autopilot's clock at the mode
+    switch), mission position pos + shift_ned_m (the mission's start minus the switch point). Rows with
+    0 <= mission time <= duration_s; the other columns as they are, so iae_per_axis scores it against the plan."""
     t = np.asarray(log["time_s"], float) - start_time_s
     keep = (t >= -1e-9) & (t <= duration_s + 1e-9)
     out = {k: np.asarray(v)[keep] for k, v in log.items()}
     out["time_s"] = t[keep]
-    for key, off in zip(("pos_n_m", "pos_e_m", "pos_d_m"), offset_ned_m):
-        out[key] = np.asarray(log[key], float)[keep] - off
+    for key, shift in zip(("pos_n_m", "pos_e_m", "pos_d_m"), shift_ned_m):
+        out[key] = np.asarray(log[key], float)[keep] + shift
     return out
