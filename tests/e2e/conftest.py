@@ -101,3 +101,6 @@ def explain(request):
         v.stop()
         return v.describe()
     return text
+
+
+from firmware import ardupilot_sitl, px4_sitl  # noqa: E402,F401  (the firmware fixtures, tests/e2e/firmware.py)
