@@ -7,8 +7,8 @@ SITL (`--model JSON`, copter.parm + json_quadx.parm, in <run>/ardupilot); then `
 px4: two processes. PX4 SITL with its SIH physics in a fresh temporary run folder (its ulog copied into
 <run>/px4 afterwards); `offboard-ctrl --link px4 --connect udpin:127.0.0.1:14540`. Scored from the autopilot's
 LOCAL_POSITION_NED as the controller logged it (there is no ground truth outside the firmware: said in the
-output). Ports shift with a free firmware instance (mission.firmware.free_instance), so flights can run side by
-side. The controller runs the operator's handshake (offboard_ctrl.handshake) and exits when the vehicle has
+output). Free loopback ports (ArduPilot: on its command line; PX4: a free instance, its ports being fixed per
+instance), so flights can run side by side. The controller runs the operator's handshake (offboard_ctrl.handshake) and exits when the vehicle has
 landed and disarmed; then everything is stopped (process groups, on every exit path).
 
 The mission is flown relative to where the controller switched to offboard (offboard_ctrl.autopilot_links: mission
@@ -177,10 +177,14 @@ def fly_autopilot(mission: str, autopilot: str, binary: str | None = None, contr
     _make_run_dir(run, plan)
     centres = _centres_args(controller, plant_cfg, ctrl_cfg, plan, seed, run, progress)
     try:
-        instance = fw.free_instance(autopilot)
+        if autopilot == fw.ARDUPILOT:
+            ports, instance = fw.ArduPilotPorts.free(), None
+            connect = ports.connect
+        else:
+            ports, instance = None, fw.free_px4_instance()
+            connect = fw.px4_connect(instance)
     except fw.FirmwareError as exc:
         raise LaunchError(str(exc)) from None
-    connect = fw.controller_connect(autopilot, instance)
     ctrl_args = _controller_args(autopilot, connect, mission_path, controller, run, centres, adaptation,
                                  activation, controller_config, target)
     timeout_s = timeout_s or HANDSHAKE_ALLOWANCE_S + 2.0 * plan.duration_s
@@ -188,24 +192,23 @@ def fly_autopilot(mission: str, autopilot: str, binary: str | None = None, contr
     children, px4_dir = [], None
     try:
         if autopilot == fw.ARDUPILOT:
-            port = fw.json_physics_port(instance)
-            plant = _start("plant", _plant_args(plant_cfg, seed, port, run, plant_config), run, env=env)
+            plant = _start("plant", _plant_args(plant_cfg, seed, ports.physics, run, plant_config), run, env=env)
             children.append(plant)
-            _wait_for(plant, lambda: udp_port_bound(port), f"the JSON physics port (UDP {port}) bound", 30.0)
+            _wait_for(plant, lambda: udp_port_bound(ports.physics), f"the JSON physics port (UDP {ports.physics}) "
+                      f"bound", 30.0)
             (run / "ardupilot").mkdir(exist_ok=True)
             home = (plant_cfg.mavlink.home_lat_deg, plant_cfg.mavlink.home_lon_deg, plant_cfg.mavlink.home_alt_m)
-            ap = start_exec("ardupilot", fw.ardupilot_command(firmware, instance, home), run, env=env,
+            ap = start_exec("ardupilot", fw.ardupilot_command(firmware, ports, home), run, env=env,
                             cwd=run / "ardupilot")
             children.append(ap)
-            tcp = fw.ardupilot_ports(instance)["tcp"][0]
-            _wait_for(ap, lambda: tcp_port_listening(tcp), f"MAVLink on TCP {tcp}", 30.0)
+            _wait_for(ap, lambda: tcp_port_listening(ports.mavlink), f"MAVLink on TCP {ports.mavlink}", 30.0)
         else:
             px4_dir = Path(tempfile.mkdtemp(prefix="px4-run-"))
             ap = start_exec("px4", fw.px4_command(firmware, instance), run, env={**env, **fw.PX4_ENV}, cwd=px4_dir)
             children.append(ap)
         if progress:
-            progress(f"{autopilot} SITL instance {instance} pid {ap.proc.pid}; controller --connect {connect}; "
-                     f"logs in {run}")
+            progress(f"{autopilot} SITL pid {ap.proc.pid}{'' if instance is None else f' (instance {instance})'}; "
+                     f"controller --connect {connect}; logs in {run}")
         ctrl = _start("controller", ctrl_args, run, env=env)
         children.append(ctrl)
         _supervise(ctrl, children[:-1], timeout_s)

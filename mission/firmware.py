@@ -4,8 +4,9 @@ ArduCopter SITL (`arducopter`, with ArduPilot's SITL parameter files copter.parm
 runs its physics over ArduPilot's JSON interface, served by `sitl-plant --physics-for ardupilot-json`; PX4 SITL
 (`px4`, built with SIH, its rootfs `etc/` one folder up from the binary, as `make px4_sitl` and the prebuilt tgz
 lay it out) runs its own SIH physics. Facts (ports, instances, environment): ../shared/autopilots/README.md and
-docs/real_autopilot.md. No process is started here: this module builds command lines and picks free instances;
-mission.launcher starts and stops them.
+docs/real_autopilot.md. No process is started here: this module builds command lines and picks free ports
+(ArduPilot takes them on its command line; PX4's are fixed per instance, so a free instance is picked);
+mission.autopilot_flight starts and stops them.
 """
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ ARDUPILOT, PX4 = "ardupilot", "px4"
 AUTOPILOTS = (ARDUPILOT, PX4)
 EXECUTABLE = {ARDUPILOT: "arducopter", PX4: "px4"}
 ARDUPILOT_DEFAULTS = ("copter.parm", "json_quadx.parm")     # ArduPilot's SITL copter file, then quad X for JSON
-MAX_INSTANCES = 10          # PX4 shares its offboard port above 9 instances; ArduPilot's -I is not limited
+MAX_INSTANCES = 10          # PX4 shares its offboard port (14549) above 9 instances
 
 
 class FirmwareError(ValueError):
@@ -75,19 +76,45 @@ def find_firmware(kind: str, binary: str | os.PathLike | None = None, which=shut
     return Firmware(kind, path, rootfs_etc=etc)
 
 
-def ardupilot_ports(instance: int) -> dict:
-    """ArduCopter SITL's local ports for `-I instance`: {'tcp': [...], 'udp': [...]} (10 per instance): MAVLink
-    SERIAL0/1/2 on TCP 5760/5762/5763, the JSON physics it sends to (9002, the plant binds it) and binds
-    (9003), RC input (5501)."""
-    k = 10 * instance
-    return {"tcp": [5760 + k, 5762 + k, 5763 + k], "udp": [9002 + k, 9003 + k, 5501 + k]}
+@dataclass(frozen=True)
+class ArduPilotPorts:
+    """Loopback ports of one ArduCopter SITL, given on its command line (so any free ones work): MAVLink on TCP
+    `mavlink` (SERIAL0; SITL runs once it is connected) and +2, +3 (SERIAL1, SERIAL2), the JSON physics' UDP port
+    `physics` (SITL sends its servo packets there; the plant binds it), SITL's own UDP ports (sim in, RC in,
+    IRLock)."""
+    mavlink: int
+    physics: int
+    sim_in: int
+    rc_in: int
+    irlock: int
+
+    @classmethod
+    def free(cls, tries: int = 20) -> "ArduPilotPorts":
+        """Ports the OS says are free now (a TCP base whose +2 and +3 are free too)."""
+        for _ in range(tries):
+            base = _os_port(socket.SOCK_STREAM)
+            if base + 3 < 65536 and port_free(base + 2, socket.SOCK_STREAM) and \
+                    port_free(base + 3, socket.SOCK_STREAM):
+                return cls(base, *(_os_port(socket.SOCK_DGRAM) for _ in range(4)))
+        raise FirmwareError("no free TCP port triple for ArduCopter SITL's SERIAL0-2")
+
+    @property
+    def connect(self) -> str:
+        """offboard-ctrl --link ardupilot --connect for SERIAL0."""
+        return f"tcp:127.0.0.1:{self.mavlink}"
 
 
-def px4_ports(instance: int) -> dict:
-    """PX4 SITL's local ports for `-i instance` (etc/init.d-posix/px4-rc.mavlink): the offboard link sends from
-    14580 to 14540 (the controller binds it), the GCS link binds 18570, the payload, gimbal and SIH display
+def _os_port(kind: int) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def px4_ports(instance: int) -> list[int]:
+    """PX4 SITL's UDP ports for `-i instance` (fixed in etc/init.d-posix/px4-rc.mavlink): the offboard link sends
+    from 14580 to 14540 (the controller binds it), the GCS link binds 18570, the payload, gimbal and SIH display
     links 14280, 13030, 19450; each + instance."""
-    return {"tcp": [], "udp": [p + instance for p in (14540, 14580, 18570, 14280, 13030, 19450)]}
+    return [p + instance for p in (14540, 14580, 18570, 14280, 13030, 19450)]
 
 
 def port_free(port: int, kind: int) -> bool:
@@ -100,25 +127,25 @@ def port_free(port: int, kind: int) -> bool:
     return True
 
 
-def free_instance(kind: str, is_free=port_free, limit: int = MAX_INSTANCES) -> int:
-    """The lowest firmware instance whose ports are all free (other SITLs may run on this machine);
-    FirmwareError if none of the first `limit` is."""
-    ports = ardupilot_ports if kind == ARDUPILOT else px4_ports
+def free_px4_instance(is_free=port_free, limit: int = MAX_INSTANCES) -> int:
+    """The lowest PX4 instance whose ports (fixed by its start-up scripts, px4_ports) are all free: other SITLs
+    may run on this machine; FirmwareError if none of the first `limit` is."""
     for instance in range(limit):
-        p = ports(instance)
-        if all(is_free(n, socket.SOCK_STREAM) for n in p["tcp"]) and \
-                all(is_free(n, socket.SOCK_DGRAM) for n in p["udp"]):
+        if all(is_free(n, socket.SOCK_DGRAM) for n in px4_ports(instance)):
             return instance
-    raise FirmwareError(f"no free {kind} SITL instance among the first {limit}: their ports are in use "
-                        f"(other SITL runs on this machine?)")
+    raise FirmwareError(f"no free PX4 SITL instance among the first {limit}: their UDP ports are in use "
+                        f"(other PX4 SITLs on this machine?)")
 
 
-def ardupilot_command(fw: Firmware, instance: int, home: tuple, speedup: float = 1.0) -> list[str]:
-    """ArduCopter SITL with external physics over JSON (the physics process must bind UDP 9002 + 10 instance
-    first), parameters wiped (-w) so each flight starts from the files' defaults; `home` (lat_deg, lon_deg,
-    alt_m): the origin the physics' NED positions are taken from, heading 0."""
+def ardupilot_command(fw: Firmware, ports: ArduPilotPorts, home: tuple, speedup: float = 1.0) -> list[str]:
+    """ArduCopter SITL with external physics over JSON on `ports` (the physics process must bind
+    ports.physics first), parameters wiped (-w) so each flight starts from the files' defaults; `home`
+    (lat_deg, lon_deg, alt_m): the origin the physics' NED positions are taken from, heading 0. Run it in a
+    fresh folder (it writes eeprom.bin and logs/ there)."""
     lat, lon, alt = home
-    return [str(fw.binary), "--model", "JSON:127.0.0.1", "--speedup", f"{speedup:g}", "-I", str(instance), "-w",
+    return [str(fw.binary), "--model", "JSON:127.0.0.1", "--speedup", f"{speedup:g}",
+            "--base-port", str(ports.mavlink), "--sim-port-out", str(ports.physics), "--sim-port-in",
+            str(ports.sim_in), "--rc-in-port", str(ports.rc_in), "--irlock-port", str(ports.irlock), "-I0", "-w",
             "--home", f"{lat!r},{lon!r},{alt!r},0", "--defaults", ",".join(str(p) for p in fw.defaults)]
 
 
@@ -131,14 +158,6 @@ def px4_command(fw: Firmware, instance: int) -> list[str]:
 PX4_ENV = {"PX4_SIM_MODEL": "sihsim_quadx", "PX4_SIMULATOR": "sihsim"}
 
 
-def controller_connect(kind: str, instance: int) -> str:
-    """The connection string offboard-ctrl --link <kind> uses for this instance: ArduCopter's SERIAL0 (TCP;
-    SITL waits for it before it runs), PX4's offboard link (it sends to 14540 + instance)."""
-    if kind == ARDUPILOT:
-        return f"tcp:127.0.0.1:{ardupilot_ports(instance)['tcp'][0]}"
-    return f"udpin:127.0.0.1:{px4_ports(instance)['udp'][0]}"
-
-
-def json_physics_port(instance: int) -> int:
-    """The UDP port the plant binds as ArduCopter's JSON physics for this instance."""
-    return ardupilot_ports(instance)["udp"][0]
+def px4_connect(instance: int) -> str:
+    """offboard-ctrl --link px4 --connect for this instance: PX4's offboard link sends to 14540 + instance."""
+    return f"udpin:127.0.0.1:{px4_ports(instance)[0]}"

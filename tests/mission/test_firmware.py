@@ -67,24 +67,30 @@ def test_px4_without_rootfs_and_a_non_executable_are_errors(tmp_path):
         fw.find_firmware("px4", binary)
 
 
-def test_ports_shift_per_instance_and_a_busy_instance_is_skipped():
-    assert fw.ardupilot_ports(2) == {"tcp": [5780, 5782, 5783], "udp": [9022, 9023, 5521]}
-    assert fw.px4_ports(3)["udp"][:3] == [14543, 14583, 18573]
-    busy = set(fw.ardupilot_ports(0)["udp"][:1]) | set(fw.ardupilot_ports(1)["tcp"][2:])
-    assert fw.free_instance("ardupilot", is_free=lambda port, kind: port not in busy) == 2
-    assert fw.controller_connect("ardupilot", 2) == "tcp:127.0.0.1:5780"
-    assert fw.controller_connect("px4", 3) == "udpin:127.0.0.1:14543"
-    assert fw.json_physics_port(2) == 9022
-    with pytest.raises(fw.FirmwareError, match="no free px4 SITL instance among the first 3"):
-        fw.free_instance("px4", is_free=lambda port, kind: False, limit=3)
+def test_px4_ports_shift_per_instance_and_a_busy_instance_is_skipped():
+    assert fw.px4_ports(3)[:3] == [14543, 14583, 18573]
+    busy = {fw.px4_ports(0)[2], fw.px4_ports(1)[5]}
+    assert fw.free_px4_instance(is_free=lambda port, kind: port not in busy) == 2
+    assert fw.px4_connect(3) == "udpin:127.0.0.1:14543"
+    with pytest.raises(fw.FirmwareError, match="no free PX4 SITL instance among the first 3"):
+        fw.free_px4_instance(is_free=lambda port, kind: False, limit=3)
 
 
-def test_commands_carry_instance_home_and_defaults(tmp_path):
+def test_ardupilot_ports_are_free_now_and_all_on_its_command_line(tmp_path):
+    ports = fw.ArduPilotPorts.free()
+    for port in (ports.mavlink, ports.mavlink + 2, ports.mavlink + 3):
+        assert fw.port_free(port, socket.SOCK_STREAM)
+    assert len({ports.physics, ports.sim_in, ports.rc_in, ports.irlock}) == 4
     ap = fw.Firmware("ardupilot", tmp_path / "arducopter", (tmp_path / "a.parm", tmp_path / "b.parm"))
-    cmd = fw.ardupilot_command(ap, 1, (47.5, 8.25, 488.0))
-    assert cmd[cmd.index("--model") + 1] == "JSON:127.0.0.1" and cmd[cmd.index("-I") + 1] == "1" and "-w" in cmd
-    assert cmd[cmd.index("--home") + 1] == "47.5,8.25,488.0,0"
-    assert cmd[cmd.index("--defaults") + 1] == f"{tmp_path / 'a.parm'},{tmp_path / 'b.parm'}"
+    cmd = fw.ardupilot_command(ap, ports, (47.5, 8.25, 488.0))
+    flags = {flag: cmd[cmd.index(flag) + 1] for flag in ("--base-port", "--sim-port-out", "--sim-port-in",
+                                                          "--rc-in-port", "--irlock-port", "--model", "--home",
+                                                          "--defaults")}
+    assert flags == {"--base-port": str(ports.mavlink), "--sim-port-out": str(ports.physics),
+                     "--sim-port-in": str(ports.sim_in), "--rc-in-port": str(ports.rc_in),
+                     "--irlock-port": str(ports.irlock), "--model": "JSON:127.0.0.1", "--home": "47.5,8.25,488.0,0",
+                     "--defaults": f"{tmp_path / 'a.parm'},{tmp_path / 'b.parm'}"}
+    assert "-w" in cmd and ports.connect == f"tcp:127.0.0.1:{ports.mavlink}"
     px4 = fw.Firmware("px4", tmp_path / "bin" / "px4", rootfs_etc=tmp_path / "etc")
     assert fw.px4_command(px4, 4) == [str(tmp_path / "bin" / "px4"), "-d", "-i", "4", str(tmp_path / "etc")]
 
@@ -113,7 +119,7 @@ def test_a_mission_flown_from_elsewhere_and_later_scores_as_flown_at_its_start()
              "pos_e_m": np.concatenate([np.zeros_like(pad), own["pos_e_m"] + offset[1]]),
              "pos_d_m": np.concatenate([np.zeros_like(pad), own["pos_d_m"] + offset[2]]),
              "yaw_rad": np.zeros(len(pad) + len(t))}
-    got = iae_per_axis(mission_frame_log(moved, start, offset, plan.duration_s), plan, include_psi=False)
+    got = iae_per_axis(mission_frame_log(moved, start, -offset, plan.duration_s), plan, include_psi=False)
     assert got == pytest.approx(expected, abs=1e-9)
     # a real score: x = 0.05 * integral |sin t| over 31 s plus the two 3 m x steps' half frames (2 * 3 * 0.01 / 2)
     abs_sin = 2 * 9 + 1 - np.cos(31.0 - 9 * np.pi)
