@@ -118,6 +118,12 @@ def run_parser() -> argparse.ArgumentParser:
                    help="lockstep: poll for the controller's answer S wall seconds before sleeping (0: sleep at "
                         "once; only worth it when the controller has a CPU of its own; default: the config's "
                         "clock.spin_wait_wall_s)")
+    p.add_argument("--physics-for", choices=("ardupilot-json",),
+                   help="be the physics of a real autopilot instead of a MAVLink vehicle: ardupilot-json answers "
+                        "ArduCopter SITL's servo packets (arducopter --model JSON:127.0.0.1) in lockstep with the "
+                        "rigid_body fidelity, on UDP --listen-host:--listen-port (default there: the config's "
+                        "ardupilot_json section, 127.0.0.1:9002; docs/protocol.md) (default: none, a MAVLink "
+                        "vehicle)")
     add_signing_argument(p)
     return p
 
@@ -277,8 +283,77 @@ def default_log_dir() -> Path:
     return path
 
 
+# flags of the MAVLink vehicle that mean nothing to --physics-for (it speaks no MAVLink and has ArduPilot's clock)
+NOT_FOR_PHYSICS = ("dialect", "clock", "controller_address", "gcs_address", "mission", "tlog_wall_clock",
+                   "tlog_frames", "spin_wait_wall_s", "signing_key_file")
+
+
+def build_physics_config(args) -> tuple:
+    """(PlantConfig, VehicleParams, Start) for --physics-for: the flags that apply, the ardupilot_json section's
+    listen address replaced by --listen-host/--listen-port; UsageError for a MAVLink-only flag."""
+    given = [f"--{name.replace('_', '-')}" for name in NOT_FOR_PHYSICS if getattr(args, name, None) not in (None, False)]
+    if given:
+        raise UsageError(f"--physics-for {args.physics_for}: {', '.join(given)} apply to the MAVLink vehicle only "
+                         f"(ArduPilot speaks MAVLink and sets the clock)")
+    cfg = load_plant_config(args.config) if args.config else load_plant_config()
+    if args.seed is not None:
+        cfg = replace(cfg, seed=args.seed)
+    if args.wind is not None:
+        cfg = cfg.with_wind(args.wind)
+    if args.coupling is not None:
+        cfg = replace(cfg, coupling=args.coupling)
+    jcfg = cfg.ardupilot_json
+    if args.listen_port is not None:
+        jcfg = replace(jcfg, listen_port=args.listen_port)
+    if args.listen_host is not None:
+        jcfg = replace(jcfg, listen_host=args.listen_host)
+    if args.give_up_after_wall_s is not None:
+        jcfg = replace(jcfg, give_up_after_wall_s=args.give_up_after_wall_s)
+    cfg = replace(cfg, ardupilot_json=jcfg)
+    try:
+        replace(cfg, fidelity="rigid_body").validate()
+    except ValueError as exc:
+        raise UsageError(f"--physics-for {args.physics_for} (fidelity rigid_body): {exc}") from None
+    return cfg, load_vehicle(cfg.vehicle), mission_start(args, on_ground=True)
+
+
+def physics_main(args) -> int:
+    """sitl-plant --physics-for ardupilot-json: sitl_plant.json_physics on its UDP port."""
+    try:
+        cfg, vehicle, start = build_physics_config(args)
+    except (ConfigError, UsageError) as exc:
+        print(f"sitl-plant: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    from .json_physics import JsonPhysicsProcess
+    from .process import RunOptions
+    from vehicle_interface.transport import TransportError, UdpTransport
+    jcfg = cfg.ardupilot_json
+    try:
+        transport = UdpTransport(jcfg.listen_port, jcfg.listen_host)
+    except TransportError as exc:
+        print(f"sitl-plant: --physics-for {args.physics_for}: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        opts = RunOptions(duration_s=start.duration_s, start_ned_m=start.ned_m, start_yaw_deg=start.yaw_deg,
+                          log_dir=Path(args.log_dir) if args.log_dir else default_log_dir(), config_path=args.config)
+        try:
+            proc = JsonPhysicsProcess(cfg, vehicle, opts, transport)
+        except (ValueError, OSError) as exc:
+            print(f"sitl-plant: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+        code = proc.run()
+        for name, path in proc.log_paths.items():
+            print(f"{name}: {path}")
+        sys.stdout.flush()
+        return code
+    finally:
+        transport.close()
+
+
 def run_main(argv) -> int:
     args = run_parser().parse_args(_join_negative_values(argv))
+    if args.physics_for is not None:
+        return physics_main(args)
     try:
         cfg, vehicle, start = build_config(args)
         key = signing_key(args.signing_key_file)

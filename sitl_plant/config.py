@@ -17,6 +17,7 @@ from vehicle_interface.yamlconfig import (ConfigError, LatitudeDeg, ListenPort, 
                                          NonNegativeVec3, Positive, PositiveVec3, RateHz, RateOrOffHz, Seed, Vec3,
                                          load_config, resolve_named_file)
 
+from .ardupilot_json import ArduPilotJsonConfig
 from .battery import BatteryConfig
 
 __all__ = ["ConfigError", "PlantConfig", "WindConfig", "ImuConfig", "MavlinkConfig", "ClockConfig",
@@ -165,6 +166,7 @@ class PlantConfig:
     fence: FenceConfig | None = None        # px4 / ardupilot dialects: null = no geofence
     battery: BatteryConfig | None = None    # px4 / ardupilot dialects: null = no battery modelled
     crash: CrashConfig = CrashConfig()
+    ardupilot_json: ArduPilotJsonConfig = ArduPilotJsonConfig()   # sitl-plant --physics-for ardupilot-json only
 
     def validate(self):
         ratio = self.physics_rate_hz / self.frame_rate_hz

@@ -243,6 +243,14 @@ class RigidBodyModel:
         self.u_cmd = u_cmd
         self.rotor_thrust_cmd_n, self.mixer_saturated = self.rigid.mix(u_cmd)
 
+    def command_rotors(self, thrusts_n):
+        """Rotor thrust commands (N, sitl_plant.rigid_body's rotor order) without the mixer, each clipped to
+        [0, T_max] (flagged in `mixer_saturated`); `u_cmd` their totals."""
+        tmax = self.rigid.t_max
+        cmd = tuple(0.0 if t < 0.0 else tmax if t > tmax else float(t) for t in thrusts_n)
+        self.rotor_thrust_cmd_n, self.mixer_saturated = cmd, cmd != tuple(thrusts_n)
+        self.u_cmd = self.rigid.totals(cmd)
+
     def hold_air(self, wind, time_s: float) -> tuple:
         """Wind velocity and test force held over the next step; returns drag + test force (world z-up)."""
         self._wind_zup = wind.wind_zup_m_s(wind.state.gust_uvw_m_s)

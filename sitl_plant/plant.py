@@ -232,6 +232,12 @@ class PlantSim:
         self.model.command(tuple(float(x) for x in u))
         self.saturated = self.model.mixer_saturated
 
+    def apply_rotor_thrusts(self, thrusts_n):
+        """Rotor thrust commands (N) straight to the rigid_body fidelity's rotors (ArduPilot's motors through
+        sitl_plant.ardupilot_json), each clipped to [0, T_max]; `saturated` flags the clipping."""
+        self.model.command_rotors(thrusts_n)
+        self.saturated = self.model.mixer_saturated
+
     def step_physics(self):
         """One RK4 step of dt = 1/physics_rate with inputs and air held; then time and wind advance."""
         dt = self.dt_s

@@ -78,3 +78,16 @@ fence: null
 #   failsafe), because the paper's experiments have no battery. Example: {capacity_mah: 5000, cells: 4,
 #   full_cell_v: 4.2, empty_cell_v: 3.5, armed_current_a: 20, idle_current_a: 0.5, start_remaining_01: 1.0}
 battery: null
+# sitl-plant --physics-for ardupilot-json only (docs/protocol.md, "ArduPilot JSON physics"): where the plant
+#   listens for ArduPilot SITL's servo packets, and ArduCopter's MOT_* values whose thrust curve the rotors follow
+#   (the PWM -> thrust map inverts ArduCopter's; keep them equal to the firmware's parameters)
+ardupilot_json:
+  listen_host: 127.0.0.1
+  listen_port: 9002           # SITL sends to 9002 + 10 * instance (arducopter -I N)
+  pwm_min_us: 1000.0          # MOT_PWM_MIN (ArduCopter's 0 means RC3_MIN: 1000 in copter.parm)
+  pwm_max_us: 2000.0          # MOT_PWM_MAX (0: RC3_MAX, 2000)
+  spin_min: 0.15              # MOT_SPIN_MIN
+  spin_max: 0.95              # MOT_SPIN_MAX
+  thrust_expo: 0.65           # MOT_THST_EXPO
+  give_up_after_wall_s: 10.0  # after the first packet: exit 3 after this long without one
+  max_messages: 10            # malformed / restarted packets: the first this many reported, the rest counted

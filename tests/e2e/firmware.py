@@ -11,6 +11,7 @@ test on CI (CI=true) and skips it elsewhere, with one line saying how to get the
 from __future__ import annotations
 
 import os
+import socket
 import tarfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -84,3 +85,52 @@ def px4_sitl(tmp_path_factory) -> Firmware:
     """PX4 SITL with its SIH quadrotor: bin/px4, run with `-d <root>/etc` from a fresh run folder."""
     root = unpack(locate(PX4_TGZ), tmp_path_factory.mktemp("px4"))
     return Firmware(root, root / "bin" / "px4")
+
+
+def _free_port(kind: int) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _tcp_free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+@dataclass(frozen=True)
+class ArduCopterPorts:
+    """Loopback ports of one ArduCopter SITL: MAVLink TCP `mavlink` (SERIAL0; SERIAL1/2 on +2, +3), the JSON
+    physics' UDP port `physics` (where SITL sends servo packets), and its own UDP ports (sim in, RC in, IRLock)."""
+    mavlink: int
+    physics: int
+    sim_in: int
+    rc_in: int
+    irlock: int
+
+    @classmethod
+    def free(cls, tries: int = 20) -> "ArduCopterPorts":
+        """Free ports from the OS (a TCP base whose +2 and +3 are free too), never SITL's fixed 5760 / 9002."""
+        for _ in range(tries):
+            base = _free_port(socket.SOCK_STREAM)
+            if base + 3 < 65536 and _tcp_free(base + 2) and _tcp_free(base + 3):
+                return cls(base, *(_free_port(socket.SOCK_DGRAM) for _ in range(4)))
+        raise RuntimeError("no free TCP port triple for ArduCopter SITL's SERIAL0-2")
+
+    @property
+    def mavlink_url(self) -> str:
+        return f"tcp:127.0.0.1:{self.mavlink}"
+
+
+def arducopter_json_command(fw: Firmware, ports: ArduCopterPorts, home: str = "-35.363261,149.165230,584,0",
+                            speedup: float = 1.0) -> list:
+    """`arducopter --model JSON:127.0.0.1` (../shared/autopilots/README.md) on `ports`, quad X defaults, eeprom
+    wiped; run it with cwd a fresh folder (it writes eeprom.bin and logs/ there)."""
+    return [str(fw.binary), "--model", "JSON:127.0.0.1", "--speedup", f"{speedup:g}",
+            "--base-port", str(ports.mavlink), "--sim-port-out", str(ports.physics), "--sim-port-in",
+            str(ports.sim_in), "--rc-in-port", str(ports.rc_in), "--irlock-port", str(ports.irlock),
+            "-I0", "-w", "--home", home, "--defaults", fw.defaults_arg]
