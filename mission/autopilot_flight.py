@@ -179,7 +179,7 @@ def fly_autopilot(mission: str, autopilot: str, binary: str | None = None, contr
     try:
         if autopilot == fw.ARDUPILOT:
             ports, instance = fw.ArduPilotPorts.free(), None
-            connect = ports.connect
+            connect = ports.mavlink_url
         else:
             ports, instance = None, fw.free_px4_instance()
             connect = fw.px4_connect(instance)

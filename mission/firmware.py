@@ -99,7 +99,7 @@ class ArduPilotPorts:
         raise FirmwareError("no free TCP port triple for ArduCopter SITL's SERIAL0-2")
 
     @property
-    def connect(self) -> str:
+    def mavlink_url(self) -> str:
         """offboard-ctrl --link ardupilot --connect for SERIAL0."""
         return f"tcp:127.0.0.1:{self.mavlink}"
 

@@ -11,12 +11,13 @@ test on CI (CI=true) and skips it elsewhere, with one line saying how to get the
 from __future__ import annotations
 
 import os
-import socket
 import tarfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+
+from mission.firmware import ArduPilotPorts, ardupilot_command
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -87,50 +88,14 @@ def px4_sitl(tmp_path_factory) -> Firmware:
     return Firmware(root, root / "bin" / "px4")
 
 
-def _free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+# one port picker and one command line for ArduCopter SITL, the launcher's (sitl-mission fly --autopilot ardupilot)
+ArduCopterPorts = ArduPilotPorts
 
 
-def _tcp_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
-@dataclass(frozen=True)
-class ArduCopterPorts:
-    """Loopback ports of one ArduCopter SITL: MAVLink TCP `mavlink` (SERIAL0; SERIAL1/2 on +2, +3), the JSON
-    physics' UDP port `physics` (where SITL sends servo packets), and its own UDP ports (sim in, RC in, IRLock)."""
-    mavlink: int
-    physics: int
-    sim_in: int
-    rc_in: int
-    irlock: int
-
-    @classmethod
-    def free(cls, tries: int = 20) -> "ArduCopterPorts":
-        """Free ports from the OS (a TCP base whose +2 and +3 are free too), never SITL's fixed 5760 / 9002."""
-        for _ in range(tries):
-            base = _free_port(socket.SOCK_STREAM)
-            if base + 3 < 65536 and _tcp_free(base + 2) and _tcp_free(base + 3):
-                return cls(base, *(_free_port(socket.SOCK_DGRAM) for _ in range(4)))
-        raise RuntimeError("no free TCP port triple for ArduCopter SITL's SERIAL0-2")
-
-    @property
-    def mavlink_url(self) -> str:
-        return f"tcp:127.0.0.1:{self.mavlink}"
-
-
-def arducopter_json_command(fw: Firmware, ports: ArduCopterPorts, home: str = "-35.363261,149.165230,584,0",
+def arducopter_json_command(fw: Firmware, ports: ArduPilotPorts, home: str = "-35.363261,149.165230,584,0",
                             speedup: float = 1.0) -> list:
-    """`arducopter --model JSON:127.0.0.1` (../shared/autopilots/README.md) on `ports`, quad X defaults, eeprom
-    wiped; run it with cwd a fresh folder (it writes eeprom.bin and logs/ there)."""
-    return [str(fw.binary), "--model", "JSON:127.0.0.1", "--speedup", f"{speedup:g}",
-            "--base-port", str(ports.mavlink), "--sim-port-out", str(ports.physics), "--sim-port-in",
-            str(ports.sim_in), "--rc-in-port", str(ports.rc_in), "--irlock-port", str(ports.irlock),
-            "-I0", "-w", "--home", home, "--defaults", fw.defaults_arg]
+    """`arducopter --model JSON:127.0.0.1` (mission.firmware.ardupilot_command) on `ports`; `home` "lat,lon,alt,0"
+    (the JSON physics' NED is taken from it, heading 0); run it with cwd a fresh folder."""
+    lat, lon, alt, heading = (float(v) for v in home.split(","))
+    assert heading == 0.0, "the JSON physics flies from a home with heading 0"
+    return ardupilot_command(fw, ports, (lat, lon, alt), speedup)

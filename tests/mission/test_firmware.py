@@ -90,7 +90,7 @@ def test_ardupilot_ports_are_free_now_and_all_on_its_command_line(tmp_path):
                      "--sim-port-in": str(ports.sim_in), "--rc-in-port": str(ports.rc_in),
                      "--irlock-port": str(ports.irlock), "--model": "JSON:127.0.0.1", "--home": "47.5,8.25,488.0,0",
                      "--defaults": f"{tmp_path / 'a.parm'},{tmp_path / 'b.parm'}"}
-    assert "-w" in cmd and ports.connect == f"tcp:127.0.0.1:{ports.mavlink}"
+    assert "-w" in cmd and ports.mavlink_url == f"tcp:127.0.0.1:{ports.mavlink}"
     px4 = fw.Firmware("px4", tmp_path / "bin" / "px4", rootfs_etc=tmp_path / "etc")
     assert fw.px4_command(px4, 4) == [str(tmp_path / "bin" / "px4"), "-d", "-i", "4", str(tmp_path / "etc")]
 
