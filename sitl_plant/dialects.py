@@ -18,6 +18,9 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
+from vehicle_interface.autopilot_modes import (ARDUCOPTER_MODE_NUMBERS, PX4_MAIN, PX4_SUB_AUTO,  # noqa: F401
+                                             px4_custom_mode)
+
 
 class Mav:
     """MAVLink common.xml enum values used by the dialects and the commander."""
@@ -146,14 +149,8 @@ def _uint8(x: float) -> int | None:
 # alone do not. Measured on PX4 SITL (docs/vehicle.md).
 # ---------------------------------------------------------------------------------------------------------------
 
-PX4_MAIN = {"MANUAL": 1, "ALTCTL": 2, "POSCTL": 3, "AUTO": 4, "ACRO": 5, "OFFBOARD": 6, "STABILIZED": 7}
-PX4_SUB_AUTO = {"READY": 1, "TAKEOFF": 2, "LOITER": 3, "MISSION": 4, "RTL": 5, "LAND": 6, "FOLLOW_TARGET": 8,
-                "PRECLAND": 9}
 _PX4_AUTO_FLAGS = Mav.AUTO_ENABLED | Mav.STABILIZE_ENABLED | Mav.GUIDED_ENABLED
 
-
-def px4_custom_mode(main: int, sub: int = 0) -> int:
-    return (main << 16) | (sub << 24)
 
 
 def _px4_modes() -> dict:
@@ -238,12 +235,6 @@ class Px4Dialect(Dialect):
 # ArduCopter: custom_mode = mode number (ArduCopter/mode.h Mode::Number); base_mode per GCS_MAVLink_Copter.cpp.
 # ---------------------------------------------------------------------------------------------------------------
 
-ARDUCOPTER_MODE_NUMBERS = {
-    "STABILIZE": 0, "ACRO": 1, "ALT_HOLD": 2, "AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "CIRCLE": 7,
-    "LAND": 9, "DRIFT": 11, "SPORT": 13, "FLIP": 14, "AUTOTUNE": 15, "POSHOLD": 16, "BRAKE": 17, "THROW": 18,
-    "AVOID_ADSB": 19, "GUIDED_NOGPS": 20, "SMART_RTL": 21, "FLOWHOLD": 22, "FOLLOW": 23, "ZIGZAG": 24,
-    "SYSTEMID": 25, "AUTOROTATE": 26, "AUTO_RTL": 27, "TURTLE": 28,
-}
 # base_mode has GUIDED_ENABLED while the horizontal (NE) position controller runs (pos_control->is_active_NE()).
 # Measured on ArduCopter 4.7 SITL (docs/vehicle.md): GUIDED, LOITER, LAND, AUTO set it disarmed, armed and flying
 # (their ground handling, make_safe_ground_handling, updates the NE controller too); RTL only when flying (81

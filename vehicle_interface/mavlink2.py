@@ -176,3 +176,62 @@ class Mavlink2Decoder:
                        else (hdr.msgId, hdr.srcSystem, hdr.srcComponent, msg))
         reset_parser(mav)
         return out, ok and bool(msgs)
+
+
+class StreamFramer:
+    """A byte stream (TCP, serial) -> whole MAVLink packets, for a transport to hand on as datagrams.
+
+    feed(chunk) -> [packet bytes]: frames split across reads are joined, several in one read split; a packet is
+    cut at its header's length (MAVLink 2: 10 + len + 2 + 13 if signed; MAVLink 1: 6 + len + 2) and handed on
+    only if its CRC checks, which needs an id of this (common) dialect; otherwise (junk, a false marker, an
+    unknown flag, a message of another dialect such as ArduPilot's own) one byte is skipped and the search
+    resumes at the next marker. `skipped_bytes` counts what was dropped. A false marker whose length runs past
+    the bytes read holds the packets behind it until that length has arrived (at most one packet, 280 bytes:
+    about 50 ms at 57600 baud), then the CRC fails and the search resumes."""
+
+    def __init__(self):
+        self._buf = bytearray()
+        self.skipped_bytes = 0
+
+    def feed(self, chunk: bytes) -> list:
+        buf = self._buf
+        buf += chunk
+        out = []
+        i = 0
+        n = len(buf)
+        while i < n:
+            b = buf[i]
+            if b not in (_MARKER, mavlink.PROTOCOL_MARKER_V1):
+                j = _next_marker(buf, i + 1)
+                self.skipped_bytes += j - i
+                i = j
+                continue
+            v2 = b == _MARKER
+            head = HEADER_LEN if v2 else 6
+            if n - i < head:
+                break
+            if v2 and buf[i + 2] & ~_SIGNED:        # incompat flags this dialect does not know: not a packet
+                self.skipped_bytes += 1
+                i += 1
+                continue
+            plen = buf[i + 1]
+            end = i + head + plen + 2 + (_SIGNATURE_LEN if v2 and buf[i + 2] & _SIGNED else 0)
+            if end > n:
+                break
+            msg_id = (buf[i + 7] | (buf[i + 8] << 8) | (buf[i + 9] << 16)) if v2 else buf[i + 5]
+            cls = _MAP.get(msg_id)
+            if cls is None or crc16 is not None and not crc_ok(buf, i, i + head + plen, cls.crc_extra):
+                self.skipped_bytes += 1
+                i += 1
+                continue
+            out.append(bytes(buf[i:end]))
+            i = end
+        del buf[:i]
+        return out
+
+
+def _next_marker(buf, start: int) -> int:
+    """Index of the next MAVLink 1 or 2 start marker at or after `start` (len(buf) if none)."""
+    j2, j1 = buf.find(_MARKER, start), buf.find(mavlink.PROTOCOL_MARKER_V1, start)
+    found = [j for j in (j1, j2) if j >= 0]
+    return min(found) if found else len(buf)

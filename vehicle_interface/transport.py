@@ -6,6 +6,12 @@ recv_pending(limit) -> what is already queued (at most limit, no wait: a receive
 (a configured address -> what send takes), address, close(). Sources are replyable. `UdpTransport` (binding a
 port in use raises TransportError naming host, port and reason; spin_wait_s > 0 polls that long before
 sleeping in select()) and `MemoryTransport.pair()` (in-memory, thread-safe) pass one contract test.
+
+Stream transports (`TcpTransport`, `SerialTransport`: pyserial, imported only for serial, extra `serial`) cut
+their byte stream into whole MAVLink packets (vehicle_interface.mavlink2.StreamFramer) and hand each on as one
+datagram, so every codec above sees datagrams. `open_connection(text)` opens what a connection string users know
+names: `udpin:HOST:PORT` (listen; the peer is learnt from its first datagram), `udp:HOST:PORT` (udpout: send
+there from a free port), `tcp:HOST:PORT`, `serial:DEVICE:BAUD` or `DEVICE,BAUD` (`/dev/ttyUSB0,57600`).
 """
 from __future__ import annotations
 
@@ -16,7 +22,9 @@ import select
 import socket
 import threading
 import time
-from typing import Protocol
+from typing import NamedTuple, Protocol
+
+from .mavlink2 import StreamFramer
 
 # errors a sendto/recvfrom may report about an earlier datagram (ICMP): not fatal, the peer may come back
 _PEER_GONE = (errno.ECONNREFUSED, errno.EHOSTUNREACH, errno.ENETUNREACH, errno.EHOSTDOWN, errno.ECONNRESET,
@@ -236,3 +244,174 @@ class MemoryTransport:
 
     def close(self) -> None:
         self.closed = True
+
+
+class _StreamTransport:
+    """Common part of the stream transports: a file descriptor read in chunks, framed into MAVLink packets."""
+
+    READ_BYTES = 4096
+
+    def _init_stream(self, name: str):
+        self.address = name
+        self.remote = name
+        self.send_errors = 0
+        self.framer = StreamFramer()
+        self._packets = collections.deque()
+        self._fd = [self._fileno()]
+
+    def resolve(self, addr):
+        return addr
+
+    def _fill(self, timeout_s: float) -> None:
+        """Read what is there (waiting at most timeout_s for the first bytes) into whole packets."""
+        while True:
+            if not select.select(self._fd, (), (), max(timeout_s, 0.0))[0]:
+                return
+            chunk = self._read()
+            if not chunk:
+                return
+            self._packets.extend(self.framer.feed(chunk))
+            if self._packets:
+                return
+            timeout_s = 0.0
+
+    def recv(self, timeout_s: float) -> list[tuple[bytes, object]]:
+        """The packets complete within timeout_s (at least one unless the wait timed out)."""
+        if not self._packets:
+            end = time.monotonic() + timeout_s
+            while not self._packets:
+                self._fill(end - time.monotonic())
+                if time.monotonic() >= end:
+                    break
+        out = [(p, self.address) for p in self._packets]
+        self._packets.clear()
+        return out
+
+    def recv_pending(self, limit: int) -> list[tuple[bytes, object]]:
+        self._fill(0.0)
+        n = min(limit, len(self._packets))
+        return [(self._packets.popleft(), self.address) for _ in range(n)]
+
+
+class TcpTransport(_StreamTransport):
+    """A TCP client (ArduPilot SITL's SERIAL0 on 5760, a telemetry-radio bridge): connects once, at start."""
+
+    def __init__(self, host: str, port: int, connect_timeout_s: float = 5.0):
+        try:
+            sock = socket.create_connection((host, port), timeout=connect_timeout_s)
+        except OSError as exc:
+            raise TransportError(exc.errno, f"cannot connect to TCP {host}:{port}: {exc.strerror or exc}") \
+                from None
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        sock.setblocking(False)
+        self._sock = sock
+        self.closed_by_peer = False
+        self._init_stream(f"tcp:{host}:{port}")
+
+    def _fileno(self):
+        return self._sock
+
+    def _read(self) -> bytes:
+        try:
+            chunk = self._sock.recv(self.READ_BYTES)
+        except (BlockingIOError, InterruptedError):
+            return b""
+        except OSError:
+            chunk = b""
+        if not chunk:
+            self.closed_by_peer = True      # the loop sees silence and applies its link-loss rule
+            self._fd = []
+        return chunk
+
+    def send(self, data: bytes, addr=None) -> None:
+        try:
+            self._sock.sendall(data)
+        except OSError:
+            self.send_errors += 1
+
+    def close(self) -> None:
+        self._sock.close()
+
+
+class SerialTransport(_StreamTransport):
+    """A serial device (USB, telemetry radio) at a baud rate, through pyserial (pip install '.[serial]')."""
+
+    def __init__(self, device: str, baud: int):
+        try:
+            import serial
+        except ImportError:
+            raise TransportError(errno.ENOPKG, f"serial device {device}: pyserial is not installed "
+                                               "(pip install pyserial, or the package's [serial] extra)") from None
+        try:
+            self._port = serial.Serial(device, baud, timeout=0, write_timeout=0.1)
+        except (OSError, ValueError, serial.SerialException) as exc:
+            raise TransportError(errno.EIO, f"cannot open serial {device} at {baud} baud: {exc}") from None
+        self._init_stream(f"serial:{device}:{baud}")
+
+    def _fileno(self):
+        return self._port.fileno()
+
+    def _read(self) -> bytes:
+        try:
+            return self._port.read(self.READ_BYTES)
+        except OSError:
+            return b""
+
+    def send(self, data: bytes, addr=None) -> None:
+        try:
+            self._port.write(data)
+        except Exception:           # pyserial's SerialTimeoutException, an unplugged device: a lost datagram
+            self.send_errors += 1
+
+    def close(self) -> None:
+        self._port.close()
+
+
+class Connection(NamedTuple):
+    """A parsed connection string: kind udpin | udpout | tcp | serial, host or device, port or baud."""
+    kind: str
+    host: str
+    port: int
+
+
+CONNECTION_FORMS = "udpin:HOST:PORT, udp:HOST:PORT, tcp:HOST:PORT, serial:DEVICE:BAUD or DEVICE,BAUD"
+
+
+def parse_connection(text: str) -> Connection:
+    """The connection strings of MAVProxy/mavutil; ValueError naming the forms otherwise."""
+    t = text.strip()
+    if "," in t and ":" not in t.partition(",")[0]:
+        device, _, baud = t.partition(",")
+        kind, host, port = "serial", device, baud
+    else:
+        kind, sep, rest = t.partition(":")
+        host, sep2, port = rest.rpartition(":")
+        kind = {"udp": "udpout", "udpout": "udpout", "udpin": "udpin", "tcp": "tcp", "serial": "serial"}.get(kind)
+        if kind is None or not sep or not sep2 or not host:
+            raise ValueError(f"connection {text!r}: expected {CONNECTION_FORMS}")
+    try:
+        n = int(port)
+    except ValueError:
+        raise ValueError(f"connection {text!r}: {'baud rate' if kind == 'serial' else 'port'} must be an "
+                         f"integer, got {port!r}") from None
+    if kind != "serial" and not (0 <= n < 65536 and (n > 0 or kind == "udpin")):
+        raise ValueError(f"connection {text!r}: port out of range")
+    if kind == "serial" and n <= 0:
+        raise ValueError(f"connection {text!r}: baud rate must be > 0")
+    return Connection(kind, host.strip("[]"), n)
+
+
+def open_connection(text: str, spin_wait_s: float = 0.0):
+    """(transport, peer address or None: learn it from the first datagram) for a connection string;
+    ValueError for a malformed one, TransportError if it cannot be opened."""
+    c = parse_connection(text)
+    if c.kind == "udpin":
+        return UdpTransport(c.port, c.host, spin_wait_s=spin_wait_s), None
+    if c.kind == "udpout":
+        t = UdpTransport(0, "0.0.0.0", spin_wait_s=spin_wait_s)
+        return t, t.resolve((c.host, c.port))
+    if c.kind == "tcp":
+        t = TcpTransport(c.host, c.port)
+        return t, t.address
+    t = SerialTransport(c.host, c.port)
+    return t, t.address
