@@ -1,6 +1,6 @@
 """`offboard-ctrl`: the controller process (SF, SF-DOBC, SF-iDOBC) for the sitl-plant vehicle over MAVLink/UDP.
 
-    offboard-ctrl --mission FILE [--config ctrl.yaml] [--controller SF|SF-DOBC|SF-iDOBC|package.module:Class]
+    offboard-ctrl --mission FILE [--link sitl|px4|ardupilot] [--connect STRING] [--target FILE] [--config ctrl.yaml] [--controller SF|SF-DOBC|SF-iDOBC|package.module:Class]
                   [--adaptation LAW] [--activation paper|gaussian] [--centres FILE | --seed N --wind W]
                   [--listen-port 14540] [--vehicle-address HOST:PORT] [--system-id 2] [--target-system 1]
                   [--log-dir DIR] [--peer-timeout-s 10] [--nominal-rate-hz 500] [--host 127.0.0.1]
@@ -8,7 +8,9 @@
 
 Exit status: 0 mission complete or stopped by SIGINT/SIGTERM; 2 bad arguments, configuration, mission,
 centres, signing key or a port in use (one line on stderr); 3 no telemetry for --peer-timeout-s; 4 the vehicle
-reports disarmed (never flown); 1 an internal error. With a signing key (--signing-key-file or $SITL_SIGNING_KEY)
+reports disarmed (never flown); 5 (px4/ardupilot) a handshake step failed or timed out (named); 6 the pilot, a
+GCS or the autopilot's failsafe changed the mode (we stopped commanding at once); 7 the safety envelope was
+breached (handed back: hold, then land); 1 an internal error. With a signing key (--signing-key-file or $SITL_SIGNING_KEY)
 only telemetry signed with it is accepted, and everything sent is signed.
 """
 from __future__ import annotations
@@ -27,7 +29,7 @@ from vehicle_interface.yamlconfig import (ListenPort, MavId, NonNegative, Positi
                                          read_text)
 from vehicle_interface.mavlink2 import MAX_DATAGRAM_BYTES
 from vehicle_interface.signing import SigningError, add_signing_argument, signed, signing_key
-from vehicle_interface.transport import TransportError, UdpTransport, parse_address
+from vehicle_interface.transport import CONNECTION_FORMS, TransportError, UdpTransport, open_connection, parse_address
 from vehicle_interface.vehicle import load_vehicle
 
 from .config import ConfigError, load_controller_config, with_rbf_law
@@ -35,12 +37,17 @@ from .controllers import RbfCentres
 from .kinds import ControllerKind
 from .selection import add_rbf_arguments, controller_arg, is_builtin, make_controller
 from .links import SitlActuatorLink
+from ._setpath_standin import load_target
+from .autopilot_links import LINKS
+from .autopilot_run import fly_autopilot
+from .handshake import HandshakeSettings
 from .process import EXIT_USAGE, TIME_JUMP_FRAMES, ControllerProcess, LoopOptions, RunLog
 from vehicle_interface.logformat import LogWriteError
 from vehicle_interface.mission_files import resolve_mission
 from vehicle_interface.waypoints import MissionError
 
 PROG = "offboard-ctrl"
+DEFAULT_CONNECT = {"px4": "udpin:0.0.0.0:14540", "ardupilot": "tcp:127.0.0.1:5760"}
 
 
 class UsageError(Exception):
@@ -52,6 +59,13 @@ def build_parser() -> argparse.ArgumentParser:
                                 description="Offboard feedback-linearizing quadrotor controller "
                                 "(SF / SF-DOBC / SF-iDOBC) for a MAVLink vehicle over UDP.")
     p.add_argument("--config", help="controller YAML (default: the packaged controller.yaml)")
+    p.add_argument("--link", choices=("sitl", "px4", "ardupilot"), default="sitl",
+                   help="sitl: sitl-plant's thrust/torque link; px4: PX4 in OFFBOARD; ardupilot: ArduCopter in "
+                        "GUIDED_NOGPS (both through the operator's handshake: docs/real_autopilot.md)")
+    p.add_argument("--connect", help=f"px4 / ardupilot: the autopilot's connection ({CONNECTION_FORMS}); default: "
+                                     f"{DEFAULT_CONNECT['px4']} for px4, {DEFAULT_CONNECT['ardupilot']} for ardupilot")
+    p.add_argument("--target", help="px4 / ardupilot: the target's config (vehicle model, setpoint path, envelope, "
+                                    "handshake); default: the packaged one of the link")
     p.add_argument("--mission", required=True, help="mission file (YAML or QGC WPL 110) or a packaged mission: "
                    "hover, square, square.waypoints")
     p.add_argument("--controller", type=controller_arg, default=None,
@@ -166,6 +180,10 @@ def setup(args):
         controller = make_controller(name, cfg, vehicle, centres, args.nominal_rate_hz)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+    if args.link != "sitl":
+        return setup_autopilot(args, cfg, vehicle, controller, plan, key, log_dir)
+    if args.connect or args.target:
+        raise UsageError("--connect and --target are for --link px4 / ardupilot")
     try:
         transport = UdpTransport(args.listen_port, args.host, spin_wait_s=args.spin_wait_wall_s)
     except TransportError as exc:
@@ -190,6 +208,52 @@ def setup(args):
     return ControllerProcess(link, controller, plan, log, options)
 
 
+class AutopilotFlight:
+    """--link px4 / ardupilot: the link, the handshake settings and how to build the controller loop."""
+
+    def __init__(self, link, settings, plan, make_process, hover_thrust_n, log_dir):
+        self.link, self.settings, self.plan, self.make_process = link, settings, plan, make_process
+        self.hover_thrust_n, self.log_dir = hover_thrust_n, log_dir
+
+    def run(self) -> tuple:
+        return fly_autopilot(self.link, self.settings, self.plan, self.make_process, self.hover_thrust_n)
+
+
+def setup_autopilot(args, cfg, vehicle, controller, plan, key, log_dir) -> AutopilotFlight:
+    """The px4 / ardupilot link over --connect, its target, the handshake taking off to the mission's start
+    altitude."""
+    target = load_target(args.target, vehicle)
+    text = args.connect or DEFAULT_CONNECT[args.link]
+    try:
+        transport, address = open_connection(text, spin_wait_s=args.spin_wait_wall_s)
+    except ValueError as exc:
+        raise UsageError(f"--connect: {exc}") from None
+    except TransportError as exc:
+        raise UsageError(f"--connect {text}: {exc}") from None
+    link = LINKS[args.link](signed(transport, key, max_datagram_bytes=MAX_DATAGRAM_BYTES), target.setpoint_path(),
+                            target.make_envelope, source=target.telemetry_source, system_id=args.system_id,
+                            target_system=args.target_system, vehicle_address=address, link_loss_s=target.link_loss_s)
+    altitude = plan.start_pos_m[2]
+    if not altitude > 0.5:
+        transport.close()
+        raise UsageError(f"mission {plan.name}: starts at {altitude:g} m; a real autopilot takes off to the "
+                         "mission's start altitude, which must be above 0.5 m")
+    settings = HandshakeSettings(takeoff_altitude_m=altitude, telemetry_rate_hz=target.telemetry_rate_hz)
+    try:
+        log = RunLog(log_dir)
+    except (OSError, LogWriteError) as exc:
+        transport.close()
+        raise UsageError(f"cannot create log directory: {exc}") from None
+    options = LoopOptions(listen_port=0, stale_after_s=cfg.guard.stale_after_s,
+                          peer_timeout_s=min(args.peer_timeout_s, target.link_loss_s),
+                          spin_wait_s=args.spin_wait_wall_s,
+                          max_time_jump_s=TIME_JUMP_FRAMES / target.telemetry_rate_hz)
+
+    def make_process(lk):
+        return ControllerProcess(lk, controller, plan, log, options)
+    return AutopilotFlight(link, settings, plan, make_process, vehicle.mass_kg * vehicle.gravity_m_s2, log_dir)
+
+
 def rejects_note(link_stats: dict, time_jumps: int) -> str:
     """', ignored: ...' naming every non-zero reject count of the run (signing, pinning, junk), or ''."""
     counts = dict(link_stats.get("signing", {}).get("rejected_by_reason", {}))
@@ -210,6 +274,8 @@ def main(argv=None) -> int:
     def on_signal(signum, _frame):
         proc.request_stop(signal.Signals(signum).name)
 
+    if isinstance(proc, AutopilotFlight):
+        return run_autopilot(proc)
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     # Everything built so far (numpy, scipy, pymavlink, ~50k objects) lives for the whole run: keep it out of
@@ -223,6 +289,32 @@ def main(argv=None) -> int:
     print(f"{PROG}: {proc.exit_reason}; {proc.frames} frames answered, {proc.resends} re-sends, "
           f"{proc.held} held{rejects_note(proc.link.stats(), proc.time_jumps)}; logs in {proc.log.dir}",
           file=sys.stderr)
+    return code
+
+
+def run_autopilot(flight: AutopilotFlight) -> int:
+    """The handshake, the mission, the hand-back; SIGINT/SIGTERM during the mission ends it and hands back."""
+    stopping = []
+
+    def on_signal(signum, _frame):
+        stopping.append(signal.Signals(signum).name)
+        if flight.link.commanding:
+            flight.link.exit = (0, f"stopped by {stopping[0]}")
+        else:
+            raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    try:
+        code, reason, proc = flight.run()
+    except KeyboardInterrupt:
+        code, reason, proc = 0, f"stopped by {stopping[0] if stopping else 'SIGINT'} before the mission", None
+    finally:
+        flight.link.close()
+    stats = flight.link.stats()
+    frames = f"{proc.frames} frames answered, " if proc is not None else ""
+    print(f"{PROG}: {reason}; {frames}{stats['setpoints_sent']} setpoints sent{rejects_note(stats, 0)}; "
+          f"logs in {flight.log_dir}", file=sys.stderr)
     return code
 
 

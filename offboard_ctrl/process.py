@@ -8,7 +8,8 @@ mission nor make the genuine frames look old. A vehicle whose HEARTBEAT says dis
 Non-finite telemetry or control output holds the hover setpoint (warned);
 no new frame for guard.stale_after_s warns; no telemetry for peer_timeout_s exits 3; the mission's end, the
 vehicle's end of run (link.vehicle_ended: HEARTBEAT MAV_STATE_POWEROFF) or SIGINT/SIGTERM exit 0 with the logs
-flushed; a log that cannot be written exits 74 (one line naming the file). Rows are flushed every
+flushed; an autopilot link's `exit` (code, reason: it stopped commanding, offboard_ctrl.autopilot_links) ends the
+loop with that code; a log that cannot be written exits 74 (one line naming the file). Rows are flushed every
 logformat.FLUSH_PERIOD_S of the frames' time, summary.json rewritten at start and each simulated second
 ("complete": false) and at the end. Wall-clock bookkeeping only, the clock injectable for tests;
 the rules are specified in docs/protocol.md.
@@ -279,6 +280,11 @@ class ControllerProcess:
         if ended is not None:
             self.exit_code, self.exit_reason = EXIT_OK, f"vehicle ended the run: {ended}"
             self._say(f"the vehicle ended the run ({ended}); mission {self._mission_state()}: exiting")
+            return 0.0
+        stop = getattr(self.link, "exit", None)         # an autopilot link stopped commanding: (code, reason)
+        if stop is not None:
+            self.exit_code, self.exit_reason = stop
+            self._say(f"{stop[1]}; mission {self._mission_state()}: exiting")
             return 0.0
         seen = self.link.telemetry_messages
         if seen != self._seen_messages:

@@ -1,0 +1,269 @@
+"""The PX4 OFFBOARD and ArduCopter GUIDED_NOGPS links flown against the plant's px4 / ardupilot dialects in memory
+(tests/offboard_ctrl/autopilot_world.py): the whole handshake, the mission, the hand-back; a mode change by a GCS
+(stop commanding at once, never switch back), an envelope breach (hold, then land), the loss of the link, and
+foreign or malformed packets."""
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from autopilot_world import World
+from offboard_ctrl._setpath_standin import EnvelopeLimits, load_target
+from offboard_ctrl.autopilot_links import EXIT_DEAD_PEER, EXIT_ENVELOPE, EXIT_MODE_TAKEN, LINKS
+from offboard_ctrl.autopilot_run import EXIT_HANDSHAKE, fly_autopilot
+from offboard_ctrl.config import load_controller_config
+from offboard_ctrl.handshake import HandshakeSettings
+from offboard_ctrl.process import ControllerProcess, LoopOptions, RunLog
+from offboard_ctrl.selection import make_controller
+from vehicle_interface.vehicle import load_vehicle
+from vehicle_interface.waypoints import MissionPlan, Waypoint
+
+VEHICLE = load_vehicle()
+ALT_M = 1.0
+PLAN = MissionPlan("hover1", (0.0, 0.0, ALT_M), 0.0, (Waypoint((0.0, 0.0, ALT_M), 0.0, 1.0),))
+SETTINGS = HandshakeSettings(takeoff_altitude_m=ALT_M, hold_s=0.5)
+
+
+class Flight:
+    """One flight of a link against a World; `run()` -> exit code; the measurements the controller flew on and
+    the stderr lines are kept."""
+
+    def __init__(self, dialect, tmp_path, limits=EnvelopeLimits(), plan=PLAN, settings=SETTINGS):
+        self.world = World(dialect, tmp_path / "plant")
+        target = dataclasses.replace(load_target(None, VEHICLE), envelope=limits)
+        self.link = LINKS[dialect](self.world.ctrl, target.setpoint_path(), target.make_envelope,
+                                   clock=self.world.now, link_loss_s=1.0)
+        self.plan, self.settings, self.tmp = plan, settings, tmp_path
+        self.flown = []                       # (mission t_s, pos_ned_m) of every measurement the controller got
+        self.err = io.StringIO()
+
+    def run(self) -> int:
+        controller = make_controller("SF-DOBC", load_controller_config(None), VEHICLE, None, 250.0)
+        log = RunLog(self.tmp / "ctrl")
+        opts = LoopOptions(listen_port=0, peer_timeout_s=1.0, max_time_jump_s=0.04)
+        link, flown = self.link, self.flown
+        poll = link.poll
+
+        def recording_poll(timeout_s):
+            got = poll(timeout_s)
+            if link.commanding:
+                flown.extend((m.time_usec * 1e-6, m.pos_ned_m) for m in got)
+            return got
+        link.poll = recording_poll
+        self.code, self.reason, self.proc = fly_autopilot(
+            link, self.settings, self.plan, lambda lk: ControllerProcess(lk, controller, self.plan, log, opts,
+                                                                         clock=self.world.now, stderr=self.err),
+            VEHICLE.mass_kg * VEHICLE.gravity_m_s2, clock=self.world.now, stderr=self.err)
+        return self.code
+
+    @property
+    def modes(self) -> list:
+        return [m for m, _ in self.world.autopilot.modes]
+
+    @property
+    def text(self) -> str:
+        return self.err.getvalue()
+
+
+@pytest.mark.parametrize("dialect, offboard, hold, land", [("px4", "OFFBOARD", "AUTO.LOITER", "AUTO.LAND"),
+                                                           ("ardupilot", "GUIDED_NOGPS", "LOITER", "LAND")])
+def test_handshake_mission_and_hand_back_each_step_checked(tmp_path, dialect, offboard, hold, land):
+    f = Flight(dialect, tmp_path)
+    assert f.run() == 0, f.text
+    assert f.reason == "mission complete"
+    rows = [(r["phase"], r["step"], r["result"]) for r in _summary(f)["handshake"]]
+    assert all(result == "ok" for _, _, result in rows), rows
+    pre = [s for p, s, _ in rows if p == "pre-mission"]
+    assert pre[0] == "wait for the autopilot's HEARTBEAT" and pre[-1] == f"switch to {offboard}"
+    assert "arm" in pre and f"take off to {ALT_M:g} m" in pre and "set the link's parameters" in pre
+    assert [s for p, s, _ in rows if p == "hand-back"] == [f"switch to {hold}", "hold for 0.5 s",
+                                                           f"switch to {land}", "wait for the landing",
+                                                           "wait for the disarm"]
+    # the firmware's own record: the modes in order, the parameter the link needs, disarmed on the ground at the end
+    modes = f.modes
+    assert modes.index(offboard) < modes.index(hold, modes.index(offboard)) < modes.index(land)
+    params = f.world.autopilot.params
+    assert (params.get("COM_RC_IN_MODE") == 4 if dialect == "px4" else params.get("GUID_OPTIONS") == 8)
+    assert not f.world.commander.armed and f.world.proc.plant.landed
+    # the mission: time from 0 at the switch, 250 Hz of the autopilot's telemetry, flown at the start point
+    times = [t for t, _ in f.flown]
+    assert times[0] == pytest.approx(0.0, abs=0.005) and times[-1] >= PLAN.duration_s
+    assert len(times) == pytest.approx(250 * PLAN.duration_s, rel=0.05)
+    assert all(b > a for a, b in zip(times, times[1:]))                       # newest only, never a re-send
+    start = (0.0, 0.0, -ALT_M)
+    worst = max(math.dist(p, start) for _, p in f.flown)
+    assert worst < 0.25, worst
+    assert f.world.received() == f.link.setpoints_sent > 0
+
+
+def _summary(f):
+    import json
+    return json.loads((f.tmp / "ctrl" / "summary.json").read_text())
+
+
+def test_px4_mode_change_by_a_gcs_stops_commanding_at_once_and_never_switches_back(tmp_path):
+    f = Flight("px4", tmp_path, plan=dataclasses.replace(PLAN, waypoints=(Waypoint((0.0, 0.0, ALT_M), 0.0, 5.0),)))
+    marks = {}
+
+    def take_over(world):
+        marks["sent_before"] = world.received()
+        world.gcs_command(mavlink.MAV_CMD_DO_SET_MODE, 1.0, 3.0)           # POSCTL
+        marks["after_switch"] = world.now()
+
+    def arm_timer(world):
+        if world.commander.mode == "OFFBOARD":
+            world.at(world.now() + 0.5, take_over)
+        else:
+            world.at(world.now() + 0.1, arm_timer)
+    f.world.at(0.0, arm_timer)
+    assert f.run() == EXIT_MODE_TAKEN
+    assert "POSCTL" in f.reason and "stopped commanding" in f.reason
+    # the HEARTBEAT streams at 10 Hz (the handshake asked): the take-over is seen within 0.1 s + a frame, and
+    # nothing is sent after it was seen
+    assert f.world.received() - marks["sent_before"] <= 0.1 * 250 + 1
+    assert f.world.received() == f.link.setpoints_sent
+    assert f.modes[-1] == "POSCTL" and f.modes.count("OFFBOARD") == 1
+    assert "not handing back" in f.text
+    assert f.world.commander.armed                                          # the pilot has it, in the air
+
+
+def test_envelope_breach_hands_back_hold_then_land_and_says_why(tmp_path):
+    # a geofence of 2 cm around the takeoff point's vertical: the vehicle at 1 m is outside it at once
+    f = Flight("px4", tmp_path, limits=EnvelopeLimits(box_half_m=(10.0, 10.0, 0.02)))
+    assert f.run() == EXIT_ENVELOPE
+    assert "safety envelope: geofence" in f.reason and "handing the vehicle back" in f.reason
+    modes = f.modes
+    assert modes[modes.index("OFFBOARD") + 1:][:2] == ["AUTO.LOITER", "AUTO.LAND"]
+    assert not f.world.commander.armed and f.world.proc.plant.landed
+    assert f.link.setpoints_sent == f.world.received()
+    assert "hand-back (envelope breach)" in f.text
+
+
+def test_a_non_finite_setpoint_is_never_sent_and_hands_back(tmp_path):
+    f = Flight("px4", tmp_path)
+    f.link.commanding = True
+    f.link.newest = _meas()
+    f.link.envelope = load_target(None, VEHICLE).make_envelope((0.0, 0.0, 0.0))
+    f.link._t0_us = 0
+    sent = f.link.send_setpoint(0, math.nan, (0.0, 0.0, 0.0))
+    assert all(math.isnan(x) for x in sent) and f.link.setpoints_sent == 0
+    assert f.link.exit[0] == EXIT_ENVELOPE and "non-finite" in f.link.exit[1]
+    assert not f.link.commanding
+
+
+def test_link_loss_stops_with_exit_3_and_sends_nothing_more(tmp_path):
+    f = Flight("ardupilot", tmp_path, plan=dataclasses.replace(PLAN, waypoints=(Waypoint((0.0, 0.0, ALT_M), 0.0,
+                                                                                          5.0),)))
+    marks = {}
+
+    def cut(world):
+        if world.commander.mode == "GUIDED_NOGPS":
+            world.silent = True
+            marks["at"], marks["sent"] = world.now(), world.received()
+        else:
+            world.at(world.now() + 0.1, cut)
+    f.world.at(0.0, cut)
+    assert f.run() == EXIT_DEAD_PEER
+    assert f.world.now() - marks["at"] == pytest.approx(1.0, abs=0.15)         # link_loss_s / peer_timeout_s
+    assert f.world.received() - marks["sent"] <= 1
+    assert f.modes[-1] == "GUIDED_NOGPS"                # ArduCopter's GUID_TIMEOUT levels it; we do not command
+
+
+def test_a_handshake_step_that_times_out_is_named_and_nothing_is_flown(tmp_path):
+    settings = dataclasses.replace(SETTINGS, telemetry_rate_hz=5000.0)       # more than the vehicle can stream
+    f = Flight("px4", tmp_path, settings=settings)
+    assert f.run() == EXIT_HANDSHAKE
+    assert f.reason.startswith("handshake failed: request telemetry at the control rate: timed out")
+    assert "need >= 2500" in f.reason
+    assert not f.world.commander.armed and f.world.received() == 0
+
+
+def _meas():
+    from offboard_ctrl.measurement import Measurement
+    return Measurement(1000, (0.0, 0.0, -1.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                       (0.0, 0.0, -9.81))
+
+
+# -- pinning, foreign and malformed packets ----------------------------------------------------------------------
+
+def _packet(msg, sysid=1, compid=1):
+    mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+    return msg.pack(mav)
+
+
+def _heartbeat(autopilot=mavlink.MAV_AUTOPILOT_PX4, custom_mode=0x03040000):
+    return mavlink.MAVLink_heartbeat_message(2, autopilot, 0, custom_mode, 3, 3)
+
+
+def _frame(t_ms, z=-1.0):
+    return [mavlink.MAVLink_local_position_ned_message(t_ms, 0.0, 0.0, z, 0.0, 0.0, 0.0),
+            mavlink.MAVLink_highres_imu_message(t_ms * 1000, 0.0, 0.0, -9.81, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0),
+            mavlink.MAVLink_attitude_quaternion_message(t_ms, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)]
+
+
+@pytest.fixture
+def bare_link():
+    from vehicle_interface.transport import MemoryTransport
+    ours, theirs = MemoryTransport.pair("ctrl", "ap")
+    target = load_target(None, VEHICLE)
+    return LINKS["px4"](ours, target.setpoint_path(), target.make_envelope, clock=lambda: 0.0), theirs
+
+
+def test_the_autopilot_is_pinned_at_its_heartbeat_and_strangers_are_ignored(bare_link):
+    link, ap = bare_link
+    link.on_datagram(_packet(_heartbeat(mavlink.MAV_AUTOPILOT_INVALID), sysid=255, compid=190), "gcs")   # a GCS
+    assert link.target_system is None and link.ignored["not_an_autopilot"] == 1
+    link.on_datagram(_packet(_heartbeat()), "ap")
+    assert (link.target_system, link.target_component, link.pinned_address) == (1, 1, "ap")
+    assert link.mode == "AUTO.LOITER" and link.vehicle_armed is False
+    for m in _frame(100, z=-50.0):                        # a forged frame from another address
+        link.on_datagram(_packet(m), "elsewhere")
+    for m in _frame(100, z=-50.0):                        # ... and from another system at the right address
+        link.on_datagram(_packet(m, sysid=7), "ap")
+    assert link.poll(0.0) == []
+    assert link.ignored["wrong_address"] == 3 and link.ignored["wrong_system"] == 3
+
+
+def test_malformed_and_truncated_datagrams_are_counted_and_lose_nothing(bare_link):
+    link, ap = bare_link
+    link.on_datagram(_packet(_heartbeat()), "ap")
+    frame = b"".join(_packet(m) for m in _frame(100))
+    link.on_datagram(b"\xfd\x09junk" + bytes(30), "ap")
+    link.on_datagram(frame[:-5], "ap")                      # truncated: the messages before the cut still count
+    link.on_datagram(frame, "ap")
+    (meas,) = link.poll(0.0)
+    assert meas.time_usec == 100_000 and meas.pos_ned_m == (0.0, 0.0, -1.0)
+    assert link.codec.malformed == 2
+
+
+def test_a_measurement_needs_every_part_and_a_newer_stamp(bare_link):
+    link, ap = bare_link
+    link.on_datagram(_packet(_heartbeat()), "ap")
+    att = _frame(100)[2]
+    link.on_datagram(_packet(att), "ap")
+    assert link.poll(0.0) == []                             # no position, no IMU yet
+    for m in _frame(100):
+        link.on_datagram(_packet(m), "ap")
+    assert len(link.poll(0.0)) == 1
+    link.on_datagram(_packet(att), "ap")                    # the same stamp again: not a new measurement
+    assert link.poll(0.0) == []
+    for t in (104, 108, 112):                               # three in one poll: the newest only
+        for m in _frame(t):
+            link.on_datagram(_packet(m), "ap")
+    (meas,) = link.poll(0.0)
+    assert meas.time_usec == 112_000 and link.superseded_frames == 2
+
+
+def test_scaled_imu_is_milli_g(bare_link):
+    link, ap = bare_link
+    link.on_datagram(_packet(_heartbeat()), "ap")
+    pos, _, att = _frame(100)
+    imu = mavlink.MAVLink_scaled_imu_message(100, 0, 0, -1000, 0, 0, 0, 0, 0, 0)
+    for m in (pos, imu, att):
+        link.on_datagram(_packet(m), "ap")
+    (meas,) = link.poll(0.0)
+    assert meas.specific_force_frd_m_s2 == pytest.approx((0.0, 0.0, -9.80665))
