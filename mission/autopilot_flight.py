@@ -218,7 +218,10 @@ def fly_autopilot(mission: str, autopilot: str, binary: str | None = None, contr
         if px4_dir is not None:
             _copy_px4_log(px4_dir, run)
             shutil.rmtree(px4_dir, ignore_errors=True)
-    return _score(autopilot, plan, controller, ctrl_cfg, plant_cfg, run, ctrl.proc.returncode, t0, instance)
+    res = _score(autopilot, plan, controller, ctrl_cfg, plant_cfg, run, ctrl.proc.returncode, t0, instance)
+    res["processes"] = {c.name: c.proc.pid for c in children}      # all stopped: their groups are gone
+    res["firmware_run_dir"] = str(px4_dir or run / "ardupilot")
+    return res
 
 
 def _score(autopilot, plan, controller, ctrl_cfg, plant_cfg, run: Path, ctrl_code: int, t0: float,
@@ -229,6 +232,7 @@ def _score(autopilot, plan, controller, ctrl_cfg, plant_cfg, run: Path, ctrl_cod
                           f"last output:\n{_tail(run / 'controller.out')}")
     plant_summary = _read_json(run / "plant" / "summary.json") if autopilot == fw.ARDUPILOT else {}
     window = ctrl_summary.get("mission_frame") or {}
+    scored_window = window
     iae = {k: math.nan for k in ("x", "y", "z")}
     if autopilot == fw.ARDUPILOT:
         source, log_path = "the plant's ground truth", run / "plant" / GROUNDTRUTH
@@ -237,8 +241,11 @@ def _score(autopilot, plan, controller, ctrl_cfg, plant_cfg, run: Path, ctrl_cod
         source, log_path = "PX4's LOCAL_POSITION_NED as the controller logged it (SIH has no outside ground truth)", \
             run / "controller" / CONTROLLER
         log = read_controller(run / "controller")
-    if window and log is not None:
-        framed = mission_frame_log(log, window["start_time_s"], window["shift_ned_m"], plan.duration_s)
+        if window:                     # the controller logs the mission frame itself
+            scored_window = {"start_time_s": 0.0, "shift_ned_m": [0.0, 0.0, 0.0]}
+    if scored_window and log is not None and "pos_n_m" in log:
+        framed = mission_frame_log(log, scored_window["start_time_s"], scored_window["shift_ned_m"],
+                                   plan.duration_s)
         if len(framed["time_s"]) > 1:
             iae = iae_per_axis(framed, plan, include_psi=False)
     status, text = _status(ctrl_code, ctrl_summary, iae)

@@ -7,7 +7,8 @@ uncompressed groundtruth.csv / controller.csv of older or killed runs, and drop 
     controller.csv.gz time_s, then what is known per channel: the in-process writer has ||Theta|| of
                       SF-iDOBC only ('<ch>_theta_norm', ch in x, y, z, psi); the controller process
                       (offboard_ctrl.process.RunLog) writes time_s, time_usec, <ch>_d_hat, <ch>_v_nn,
-                      <ch>_theta_norm, held, guarded, u_roll .. u_thrust. Readers go by the header.
+                      <ch>_theta_norm, held, guarded, u_roll .. u_thrust, and on an autopilot link the
+                      measurement answered (pos_n_m, pos_e_m, pos_d_m, yaw_rad). Readers go by the header.
                       Optional;
     mission.yaml      the mission flown (z-up frame), so plots can draw the reference; optional;
     flight.json       controller, seed, mission name, plant and controller settings, IAE; optional (the

@@ -247,6 +247,14 @@ class AutopilotLink:
         self.streaming = False
         self.commanding = True
 
+    def mission_frame(self) -> dict | None:
+        """How the mission frame was made, for scoring another record of the flight (a ground truth) against
+        the mission: {'start_time_s': the autopilot's clock at the switch, 'shift_ned_m': added to its local
+        NED}; None before the switch."""
+        if self._t0_us is None:
+            return None
+        return {"start_time_s": self._t0_us * 1e-6, "shift_ned_m": list(self._offset_ned)}
+
     def to_mission(self, m: Measurement) -> Measurement:
         o = self._offset_ned
         p = m.pos_ned_m

@@ -106,7 +106,8 @@ def fly_autopilot(link: AutopilotLink, settings: HandshakeSettings, plan, make_p
         if not runner.run(back, "hand-back") and code == 0:
             code, reason = EXIT_HANDSHAKE, f"hand-back failed: {back.failed}"
     proc.exit_code, proc.exit_reason = code, reason
-    proc.log.write_summary(dict(proc.summary(), handshake=runner.report), complete=True)
+    proc.log.write_summary(dict(proc.summary(), handshake=runner.report, mission_frame=link.mission_frame()),
+                           complete=True)
     return code, reason, proc
 
 

@@ -240,7 +240,7 @@ def setup_autopilot(args, cfg, vehicle, controller, plan, key, log_dir) -> Autop
                          "mission's start altitude, which must be above 0.5 m")
     settings = HandshakeSettings(takeoff_altitude_m=altitude, telemetry_rate_hz=target.telemetry_rate_hz)
     try:
-        log = RunLog(log_dir)
+        log = RunLog(log_dir, positions=True)
     except (OSError, LogWriteError) as exc:
         transport.close()
         raise UsageError(f"cannot create log directory: {exc}") from None

@@ -21,11 +21,13 @@ import math
 import os
 import sys
 import time
-from collections import OrderedDict
+from collections import OrderedDict, deque
 from dataclasses import dataclass
 from pathlib import Path
 
 from vehicle_interface.logformat import FLUSH_PERIOD_S, JsonFile, LogWriteError, open_log, row_format, to_float32
+
+from vehicle_interface.frames import euler_from_quaternion
 
 from .codec import MISSION_STATE_COMPLETE, SEVERITY_INFO, SEVERITY_WARNING
 from .controllers import CHANNELS, FeedbackLinearizingController, Reference
@@ -58,6 +60,9 @@ class LoopOptions:
     max_time_jump_s: float = TIME_JUMP_FRAMES / 500.0   # simulated time a frame may lead beyond the wall time
 
 
+ANSWER_SAMPLES = 200_000       # answers whose latency the summary reports (the last ones: 400 s at 500 Hz)
+
+
 class RunLog:
     """controller.csv.gz (one row per answered frame, buffered, flushed each FLUSH_PERIOD_S of the frames' time,
     gzip at close) and summary.json (atomic), in `log_dir`. Numbers by vehicle_interface.logformat: time %.17g,
@@ -66,7 +71,13 @@ class RunLog:
 
     FLUSH_US = int(round(FLUSH_PERIOD_S * 1e6))
 
-    def __init__(self, log_dir: Path):
+    POSITION_COLUMNS = ("pos_n_m", "pos_e_m", "pos_d_m", "yaw_rad")
+
+    def __init__(self, log_dir: Path, positions: bool = False):
+        """`positions`: also log the measurement each row answered (POSITION_COLUMNS, NED and the FRD yaw, in the
+        link's frame: the mission's for an autopilot link), the only record of the vehicle's path when the
+        vehicle is a real autopilot with its own physics (PX4 SIH)."""
+        self.positions = positions
         self.dir = Path(log_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.summary_path = self.dir / "summary.json"
@@ -75,21 +86,26 @@ class RunLog:
         self._next_flush_usec = self.FLUSH_US
         self._csv = open_log(self.dir / CONTROLLER_FILE)
         cols = ["time_s", "time_usec"] + [f"{ch}_{k}" for ch in CHANNELS for k in MONITOR_KEYS] \
-            + ["held", "guarded", "u_roll", "u_pitch", "u_yaw", "u_thrust"]
+            + ["held", "guarded", "u_roll", "u_pitch", "u_yaw", "u_thrust"] + list(self.POSITION_COLUMNS * positions)
         self._csv.write(",".join(cols) + "\n")
         self._n_monitor = len(CHANNELS) * len(MONITOR_KEYS)
         self._nan_monitor = (math.nan,) * self._n_monitor
         self._fmt = row_format("fd" + "p" * self._n_monitor + "dd" + "gggg")
+        self._fmt_positions = row_format("ffff")
 
-    def row(self, time_usec: int, monitor, held: bool, guarded: bool, controls) -> None:
+    def row(self, time_usec: int, monitor, held: bool, guarded: bool, controls, meas=None) -> None:
         """`monitor`: the controller's log_values() (d_hat, v_nn, theta_norm per channel, MONITOR_KEYS order), or
-        its monitor() dict; empty before the first step (logged as nan)."""
+        its monitor() dict; empty before the first step (logged as nan); `meas`: the Measurement answered
+        (written with `positions`)."""
         if isinstance(monitor, dict):
             monitor = [monitor[ch][k] for ch in CHANNELS for k in MONITOR_KEYS] if monitor else ()
         if len(monitor) != self._n_monitor:
             monitor = self._nan_monitor
         # one %-format (vehicle_interface.logformat; %g converts numpy scalars too), %d of a bool is 0/1
-        self._csv.write(self._fmt % (time_usec * 1e-6, time_usec, *monitor, held, guarded, *to_float32(controls[:4])))
+        line = self._fmt % (time_usec * 1e-6, time_usec, *monitor, held, guarded, *to_float32(controls[:4]))
+        if self.positions:
+            line = line[:-1] + "," + self._fmt_positions % (*meas.pos_ned_m, euler_from_quaternion(meas.q_wxyz)[2])
+        self._csv.write(line)
         if time_usec >= self._next_flush_usec:
             self._next_flush_usec = time_usec + self.FLUSH_US
             self._csv.flush()
@@ -148,6 +164,8 @@ class ControllerProcess:
         self.stop_reason = None                        # set by request_stop (signal handlers)
         self.exit_code, self.exit_reason = None, ""
         self.step_s = 0.0
+        self.answer_s = deque(maxlen=ANSWER_SAMPLES)   # per answer: the link handed the frame on -> setpoint sent
+        self._handed_at = 0.0
         self._warned_at = {}
         self._next_mission_current_usec = 0
         self._next_progress_usec = 0
@@ -170,7 +188,9 @@ class ControllerProcess:
                 wait_s = self._housekeeping(self.clock())
                 if self.exit_code is not None:
                     break
-                for meas in self.link.poll(wait_s):                    # receive, decode
+                frames = self.link.poll(wait_s)                        # receive, decode
+                self._handed_at = time.perf_counter()
+                for meas in frames:
                     self._on_frame(meas)                               # step, encode, send
                     if self.exit_code is not None:
                         break
@@ -236,12 +256,13 @@ class ControllerProcess:
         self.answers[t] = (sp.thrust_n, sp.torque_nm)
         if len(self.answers) > self.opt.answers_kept:
             self.answers.popitem(last=False)
+        self.answer_s.append(time.perf_counter() - self._handed_at)
         self.frames += 1
         self.held += sp.held
         self.guarded += sp.guarded
         if sp.held:
             self._warn("held", f"holding hover at t={t_s:.3f}: {sp.reason}")
-        self.log.row(t, self.controller.log_values(), sp.held, sp.guarded, controls)
+        self.log.row(t, self.controller.log_values(), sp.held, sp.guarded, controls, meas)
         if t >= self._next_summary_usec:                               # sent already: off the critical path
             self._next_summary_usec = t + 1_000_000
             self.log.write_summary(self.summary(), wait=False)
@@ -357,7 +378,18 @@ class ControllerProcess:
                               "cpus": sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None},
             "options": dataclasses.asdict(self.opt),
             "mission_duration_s": self.plan.duration_s,
+            "answer_latency_ms": self._answer_latency_ms() if self.exit_code is not None else None,
         }
+
+    def _answer_latency_ms(self) -> dict | None:
+        """Median and p99 (ms) of the last ANSWER_SAMPLES answers' time from the link handing the newest frame
+        on (decoded) to its setpoint sent (step, encode, send): the controller's own share of the
+        telemetry-to-setpoint latency. In the final summary only (a sort)."""
+        if not self.answer_s:
+            return None
+        a = sorted(self.answer_s)
+        return {"median": 1e3 * a[len(a) // 2], "p99": 1e3 * a[min(len(a) - 1, int(0.99 * len(a)))],
+                "samples": len(a)}
 
     def _log_error(self, exc: LogWriteError) -> None:
         if str(exc) not in self.log.errors:
