@@ -22,13 +22,15 @@ autopilot's own failsafe) stops commanding AT ONCE (before any further setpoint)
 
 The autopilot is pinned as SitlActuatorLink pins its vehicle: its address (given, or learnt from its first
 HEARTBEAT) and system + component id (given, or that HEARTBEAT's); anything else is counted in `ignored` and
-dropped, and so is a datagram that does not parse (codec.malformed). Encoding and decoding: offboard_ctrl.codec.
+dropped, and so is a datagram that does not parse (codec.malformed). Messages of the firmware's own dialect
+(outside common.xml) are stepped over and counted (`other_dialect_messages`). Encoding and decoding: offboard_ctrl.codec.
 """
 from __future__ import annotations
 
 import collections
 import math
 import time
+from typing import NamedTuple
 
 from vehicle_interface.autopilot_modes import arducopter_mode_name, px4_mode_name
 from vehicle_interface.signing import signing_stats
@@ -67,12 +69,13 @@ class AutopilotLink:
             raise ValueError(f"telemetry source must be one of {', '.join(SOURCES)}, got {source!r}")
         self.transport, self.path, self.make_envelope = transport, setpoint_path, make_envelope
         self.source, self.imu_message = source, imu_message
-        self.codec = c.MavlinkCodec(system_id, component_id, wanted=_WANTED)
+        self.codec = c.MavlinkCodec(system_id, component_id, wanted=_WANTED, skip_unknown=True)
         self.target_system, self.target_component = target_system, target_component
         self.vehicle_address = vehicle_address
         self.pinned_address = transport.resolve(vehicle_address) if vehicle_address is not None else None
         self.link_loss_s, self.clock = link_loss_s, clock
-        self.ignored = {"wrong_address": 0, "wrong_system": 0, "wrong_component": 0, "not_an_autopilot": 0}
+        self.ignored = {"wrong_address": 0, "wrong_system": 0, "wrong_component": 0, "not_an_autopilot": 0,
+                        "before_heartbeat": 0}
         self.datagrams = self.telemetry_messages = self.superseded_frames = self.setpoints_sent = 0
         self.vehicle_armed = None
         self.vehicle_ended = None
@@ -103,8 +106,10 @@ class AutopilotLink:
     def _pin(self, src, comp, msg, addr) -> bool:
         """True if the message is the pinned autopilot's; pins it at its first HEARTBEAT if not configured."""
         if self.target_system is None:
-            if msg is None or getattr(msg, "autopilot", c.MAV_AUTOPILOT_INVALID) == c.MAV_AUTOPILOT_INVALID \
-                    or not hasattr(msg, "custom_mode"):
+            if msg is None:
+                self.ignored["before_heartbeat"] += 1
+                return False
+            if msg.autopilot == c.MAV_AUTOPILOT_INVALID:
                 self.ignored["not_an_autopilot"] += 1
                 return False
             self.target_system = src
@@ -112,8 +117,8 @@ class AutopilotLink:
             self.ignored["wrong_system"] += 1
             return False
         if self.target_component is None:
-            if not hasattr(msg, "custom_mode") or msg.autopilot == c.MAV_AUTOPILOT_INVALID:
-                self.ignored["not_an_autopilot"] += 1
+            if msg is None or msg.autopilot == c.MAV_AUTOPILOT_INVALID:
+                self.ignored["before_heartbeat" if msg is None else "not_an_autopilot"] += 1
                 return False
             self.target_component = comp
         if comp != self.target_component:
@@ -320,6 +325,7 @@ class AutopilotLink:
     def stats(self) -> dict:
         return {"datagrams": self.datagrams, "malformed_datagrams": self.codec.malformed,
                 "rejected_datagrams": dict(self.codec.rejected), "telemetry_messages": self.telemetry_messages,
+                "other_dialect_messages": self.codec.unknown,
                 "foreign_messages": self.foreign_messages, "ignored_by_reason": dict(self.ignored),
                 "superseded_frames": self.superseded_frames, "setpoints_sent": self.setpoints_sent,
                 "autopilot": self.profile.name, "mode": self.mode, "telemetry_source": self.source,
@@ -352,7 +358,23 @@ class ArduPilotGuidedLink(AutopilotLink):
 LINKS = {"px4": Px4OffboardLink, "ardupilot": ArduPilotGuidedLink}
 
 
-def telemetry_messages(link: AutopilotLink) -> tuple:
-    """The message ids the handshake requests at the control rate (+ HEARTBEAT for the mode, EXTENDED_SYS_STATE
-    for the landed state, at their own rates: offboard_ctrl.handshake.SLOW_STREAMS_HZ)."""
-    return (*SOURCES[link.source], link.imu_message, c.MSG_ID_HEARTBEAT, c.MSG_ID_EXTENDED_SYS_STATE)
+class TelemetryPlan(NamedTuple):
+    """What a target's telemetry section asks for: the measurement source, the IMU message, the rates to request
+    ({message id: Hz}) and the message that stamps each measurement (its rate is the control rate)."""
+    source: str
+    imu_message: int
+    rates_hz: dict
+    rate_message: int
+
+
+def telemetry_plan(telemetry) -> TelemetryPlan:
+    """From offboard_ctrl.targets.TelemetryConfig (0 Hz: not requested): ODOMETRY if it is asked for and
+    ATTITUDE_QUATERNION is not, else ATTITUDE_QUATERNION + LOCAL_POSITION_NED; HIGHRES_IMU if asked for, else
+    SCALED_IMU."""
+    t = telemetry
+    rates = {c.MSG_ID_LOCAL_POSITION_NED: t.local_position_ned_hz, c.MSG_ID_ATTITUDE_QUATERNION:
+             t.attitude_quaternion_hz, c.MSG_ID_HIGHRES_IMU: t.highres_imu_hz, c.MSG_ID_SCALED_IMU: t.scaled_imu_hz,
+             c.MSG_ID_ODOMETRY: t.odometry_hz}
+    source = "odometry" if t.odometry_hz > 0 and t.attitude_quaternion_hz <= 0 else "local_position"
+    imu = c.MSG_ID_HIGHRES_IMU if t.highres_imu_hz > 0 else c.MSG_ID_SCALED_IMU
+    return TelemetryPlan(source, imu, {m: hz for m, hz in rates.items() if hz > 0}, SOURCES[source][0])

@@ -15,11 +15,10 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import replace
 
 from vehicle_interface.frames import flip_yz
 
-from .autopilot_links import EXIT_DEAD_PEER, EXIT_ENVELOPE, EXIT_MODE_TAKEN, AutopilotLink, telemetry_messages
+from .autopilot_links import EXIT_DEAD_PEER, EXIT_ENVELOPE, EXIT_MODE_TAKEN, AutopilotLink
 from .codec import SEVERITY_INFO, SEVERITY_WARNING
 from .handshake import (Handshake, HandshakeSettings, Observation, Say, Send, StatusText, Stream, hand_back_steps,
                         pre_mission_steps)
@@ -79,7 +78,6 @@ class Runner:
 def fly_autopilot(link: AutopilotLink, settings: HandshakeSettings, plan, make_process, hover_thrust_n: float,
                   clock=time.monotonic, stderr=sys.stderr) -> tuple:
     """(exit code, reason, the ControllerProcess or None): the whole flight (module docstring)."""
-    settings = _with_messages(settings, link)
     runner = Runner(link, hover_thrust_n, clock, stderr)
     profile = link.profile
     pre = Handshake(pre_mission_steps(profile, settings), settings.timeouts_s)
@@ -114,9 +112,3 @@ def _takeoff_point(pre: Handshake):
     """Where the vehicle took off (the Takeoff step's start), autopilot local NED."""
     ground = [s.ground_ned_m for s in pre.steps if getattr(s, "ground_ned_m", None) is not None]
     return ground[0] if ground else (0.0, 0.0, 0.0)
-
-
-def _with_messages(settings: HandshakeSettings, link: AutopilotLink) -> HandshakeSettings:
-    if settings.telemetry_messages:
-        return settings
-    return replace(settings, telemetry_messages=telemetry_messages(link))

@@ -37,8 +37,10 @@ from .controllers import RbfCentres
 from .kinds import ControllerKind
 from .selection import add_rbf_arguments, controller_arg, is_builtin, make_controller
 from .links import SitlActuatorLink
-from ._setpath_standin import load_target
-from .autopilot_links import LINKS
+from .autopilot_links import LINKS, telemetry_plan
+from .envelope import SafetyEnvelope
+from .setpoint_path import SetpointPath
+from .targets import load_target
 from .autopilot_run import fly_autopilot
 from .handshake import HandshakeSettings
 from .process import EXIT_USAGE, TIME_JUMP_FRAMES, ControllerProcess, LoopOptions, RunLog
@@ -48,6 +50,7 @@ from vehicle_interface.waypoints import MissionError
 
 PROG = "offboard-ctrl"
 DEFAULT_CONNECT = {"px4": "udpin:0.0.0.0:14540", "ardupilot": "tcp:127.0.0.1:5760"}
+DEFAULT_TARGET = {"px4": "px4_sih", "ardupilot": "ardupilot_json"}     # packaged targets (offboard_ctrl.targets)
 
 
 class UsageError(Exception):
@@ -64,8 +67,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "GUIDED_NOGPS (both through the operator's handshake: docs/real_autopilot.md)")
     p.add_argument("--connect", help=f"px4 / ardupilot: the autopilot's connection ({CONNECTION_FORMS}); default: "
                                      f"{DEFAULT_CONNECT['px4']} for px4, {DEFAULT_CONNECT['ardupilot']} for ardupilot")
-    p.add_argument("--target", help="px4 / ardupilot: the target's config (vehicle model, setpoint path, envelope, "
-                                    "handshake); default: the packaged one of the link")
+    p.add_argument("--target", help="px4 / ardupilot: the target's config file or a packaged target "
+                                    "(px4_sih, ardupilot_json): vehicle model, setpoint path, envelope, handshake, "
+                                    f"telemetry; default: {DEFAULT_TARGET['px4']} for px4, {DEFAULT_TARGET['ardupilot']} "
+                                    "for ardupilot")
     p.add_argument("--mission", required=True, help="mission file (YAML or QGC WPL 110) or a packaged mission: "
                    "hover, square, square.waypoints")
     p.add_argument("--controller", type=controller_arg, default=None,
@@ -84,12 +89,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vehicle-address", help="HOST:PORT of the vehicle (default: learnt from its first datagram, "
                                              "then pinned)")
     p.add_argument("--system-id", type=flag_type(MavId, "id"), default=2, help="our MAVLink system id")
-    p.add_argument("--target-system", type=flag_type(MavId, "id"), default=1, help="the vehicle's MAVLink system id")
+    p.add_argument("--target-system", type=flag_type(MavId, "id"), default=None,
+                   help="the vehicle's MAVLink system id; default: 1 for sitl, for px4 / ardupilot the system id of "
+                        "the autopilot's first HEARTBEAT (PX4 SITL instance i is i + 1)")
     p.add_argument("--log-dir", help="log directory (default ./runs/ctrl-<UTC timestamp>)")
     p.add_argument("--peer-timeout-s", type=flag_type(Positive, "number"), default=10.0,
                    help="exit 3 after this many wall seconds without telemetry")
     p.add_argument("--nominal-rate-hz", type=flag_type(RateHz, "number"), default=500.0,
-                   help="the vehicle's frame rate, for the controller's first step")
+                   help="the vehicle's frame rate, for the controller's first step (px4 / ardupilot: the target's "
+                        "telemetry rate instead)")
     p.add_argument("--spin-wait-wall-s", type=flag_type(NonNegative, "number"), default=0.0, metavar="S",
                    help="poll for the next frame S wall seconds before sleeping (0: sleep at once; for a lockstep "
                         "vehicle on another CPU only)")
@@ -162,6 +170,12 @@ def setup(args):
     name = args.controller or cfg.controller
     centres = load_centres(args.centres) if args.centres else None
     plan = resolve_mission(args.mission)
+    target = None
+    if args.link != "sitl":                 # the controller flies the target's vehicle model
+        target = load_target(args.target or DEFAULT_TARGET[args.link])
+        vehicle = target.vehicle
+    elif args.connect or args.target:
+        raise UsageError("--connect and --target are for --link px4 / ardupilot")
     if args.spin_wait_wall_s > 0.05:
         raise UsageError("--spin-wait-wall-s must be between 0 and 0.05 s")
     address = vehicle_address(args.vehicle_address)
@@ -177,20 +191,20 @@ def setup(args):
             raise UsageError(f"cannot create log directory: {exc}") from None
         centres = train_centres(args, log_dir)
     try:
-        controller = make_controller(name, cfg, vehicle, centres, args.nominal_rate_hz)
+        rate_hz = args.nominal_rate_hz if target is None else _control_rate_hz(target)
+        controller = make_controller(name, cfg, vehicle, centres, rate_hz)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    if args.link != "sitl":
-        return setup_autopilot(args, cfg, vehicle, controller, plan, key, log_dir)
-    if args.connect or args.target:
-        raise UsageError("--connect and --target are for --link px4 / ardupilot")
+    if target is not None:
+        return setup_autopilot(args, cfg, target, controller, plan, key, log_dir)
     try:
         transport = UdpTransport(args.listen_port, args.host, spin_wait_s=args.spin_wait_wall_s)
     except TransportError as exc:
         raise UsageError(str(exc)) from None
     try:
         link = SitlActuatorLink(signed(transport, key, max_datagram_bytes=MAX_DATAGRAM_BYTES), vehicle,
-                                system_id=args.system_id, target_system=args.target_system, vehicle_address=address)
+                                system_id=args.system_id, target_system=args.target_system or 1,
+                                vehicle_address=address)
     except TransportError as exc:
         transport.close()
         raise UsageError(str(exc)) from None
@@ -219,39 +233,50 @@ class AutopilotFlight:
         return fly_autopilot(self.link, self.settings, self.plan, self.make_process, self.hover_thrust_n)
 
 
-def setup_autopilot(args, cfg, vehicle, controller, plan, key, log_dir) -> AutopilotFlight:
-    """The px4 / ardupilot link over --connect, its target, the handshake taking off to the mission's start
-    altitude."""
-    target = load_target(args.target, vehicle)
+def _control_rate_hz(target) -> float:
+    """The rate of the message that stamps each measurement: the control rate through an autopilot."""
+    tel = telemetry_plan(target.config.telemetry)
+    return tel.rates_hz[tel.rate_message]
+
+
+def setup_autopilot(args, cfg, target, controller, plan, key, log_dir) -> AutopilotFlight:
+    """The px4 / ardupilot link over --connect with the target's setpoint path, envelope and telemetry; the
+    handshake takes off to the mission's start altitude."""
     text = args.connect or DEFAULT_CONNECT[args.link]
+    altitude = plan.start_pos_m[2]
+    if not altitude > 0.5:
+        raise UsageError(f"mission {plan.name}: starts at {altitude:g} m; a real autopilot takes off to the "
+                         "mission's start altitude, which must be above 0.5 m")
+    if target.config.autopilot != args.link:
+        raise UsageError(f"--target {target.source}: a target for {target.config.autopilot}, not --link {args.link}")
     try:
         transport, address = open_connection(text, spin_wait_s=args.spin_wait_wall_s)
     except ValueError as exc:
         raise UsageError(f"--connect: {exc}") from None
     except TransportError as exc:
         raise UsageError(f"--connect {text}: {exc}") from None
-    link = LINKS[args.link](signed(transport, key, max_datagram_bytes=MAX_DATAGRAM_BYTES), target.setpoint_path(),
-                            target.make_envelope, source=target.telemetry_source, system_id=args.system_id,
-                            target_system=args.target_system, vehicle_address=address, link_loss_s=target.link_loss_s)
-    altitude = plan.start_pos_m[2]
-    if not altitude > 0.5:
-        transport.close()
-        raise UsageError(f"mission {plan.name}: starts at {altitude:g} m; a real autopilot takes off to the "
-                         "mission's start altitude, which must be above 0.5 m")
-    settings = HandshakeSettings(takeoff_altitude_m=altitude, telemetry_rate_hz=target.telemetry_rate_hz)
+    tel = telemetry_plan(target.config.telemetry)
+    hand = target.config.handshake
+    envelope = SafetyEnvelope(target.config.envelope)
+    link = LINKS[args.link](signed(transport, key, max_datagram_bytes=MAX_DATAGRAM_BYTES),
+                            SetpointPath.for_target(target), envelope.with_home, source=tel.source,
+                            imu_message=tel.imu_message, system_id=args.system_id, target_system=args.target_system,
+                            vehicle_address=address, link_loss_s=hand.link_loss_timeout_s)
+    settings = HandshakeSettings.from_target(hand, tel.rates_hz, tel.rate_message, altitude)
     try:
         log = RunLog(log_dir)
     except (OSError, LogWriteError) as exc:
         transport.close()
         raise UsageError(f"cannot create log directory: {exc}") from None
+    rate_hz = _control_rate_hz(target)
     options = LoopOptions(listen_port=0, stale_after_s=cfg.guard.stale_after_s,
-                          peer_timeout_s=min(args.peer_timeout_s, target.link_loss_s),
-                          spin_wait_s=args.spin_wait_wall_s,
-                          max_time_jump_s=TIME_JUMP_FRAMES / target.telemetry_rate_hz)
+                          peer_timeout_s=min(args.peer_timeout_s, hand.link_loss_timeout_s),
+                          spin_wait_s=args.spin_wait_wall_s, max_time_jump_s=TIME_JUMP_FRAMES / rate_hz)
 
     def make_process(lk):
         return ControllerProcess(lk, controller, plan, log, options)
-    return AutopilotFlight(link, settings, plan, make_process, vehicle.mass_kg * vehicle.gravity_m_s2, log_dir)
+    v = target.vehicle
+    return AutopilotFlight(link, settings, plan, make_process, v.mass_kg * v.gravity_m_s2, log_dir)
 
 
 def rejects_note(link_stats: dict, time_jumps: int) -> str:

@@ -67,12 +67,13 @@ _ACT = FastMessage(mavlink2.MAVLink_set_actuator_control_target_message,
 class MavlinkCodec:
     """Bytes <-> messages for one endpoint identity (srcSystem, srcComponent)."""
 
-    def __init__(self, system_id: int, component_id: int, wanted=None):
+    def __init__(self, system_id: int, component_id: int, wanted=None, skip_unknown: bool = False):
         """`wanted`: message ids to decode; others (CRC-checked like every message) come back with message
-        None, which saves pymavlink's 10-20 us on each stream message a link ignores. None: decode all."""
+        None, which saves pymavlink's 10-20 us on each stream message a link ignores. None: decode all.
+        `skip_unknown`: messages of another dialect are stepped over (counted in `unknown`), not malformed."""
         self.mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._decoder = Mavlink2Decoder(self.mav, fast=[FastMessage(cls) for cls in FAST_MESSAGES], wanted=wanted,
-                                        raw=False, strict=True)
+                                        raw=False, strict=True, skip_unknown=skip_unknown)
         self.malformed = 0                      # datagrams with anything that did not parse
         self.rejected = {"oversized": 0, "mavlink1": 0}     # datagrams rejected unparsed
         self.decoded = 0                        # messages decoded
@@ -81,6 +82,11 @@ class MavlinkCodec:
             mavlink2.MAV_STATE_ACTIVE, 3)
         self._actuators = mavlink2.MAVLink_set_actuator_control_target_message(0, 0, 0, 0, [0.0] * 8)
         self._mission_current = mavlink2.MAVLink_mission_current_message(0, 0, MISSION_STATE_ACTIVE, 0)
+
+    @property
+    def unknown(self) -> int:
+        """Messages of another dialect stepped over (skip_unknown)."""
+        return self._decoder.unknown
 
     # -- decoding ------------------------------------------------------------------------------------------
     def decode(self, datagram: bytes) -> list:

@@ -95,7 +95,8 @@ class AutopilotProfile:
     land_mode: str
     params: tuple                           # ((name, value), ...) the link needs, set and read back
     takeoff_alt_param: str | None           # PX4 MIS_TAKEOFF_ALT: NAV_TAKEOFF's altitude (param7 is AMSL)
-    stream_before_switch_s: float           # setpoints streamed before the switch
+    streams_before_switch: bool             # PX4 needs setpoints streaming before it accepts OFFBOARD; ArduCopter
+                                            # not, and one in GUIDED would end its position hold
     bytewise_params: bool                   # PARAM_VALUE/PARAM_SET integer encoding (PX4 bytewise, AP C cast)
 
     def mode_params(self, mode: str) -> tuple:
@@ -107,25 +108,36 @@ class AutopilotProfile:
 
 
 PX4 = AutopilotProfile("px4", "OFFBOARD", None, "AUTO.LOITER", "AUTO.LAND", (("COM_RC_IN_MODE", 4.0),),
-                       "MIS_TAKEOFF_ALT", 1.5, True)
+                       "MIS_TAKEOFF_ALT", True, True)
 ARDUPILOT = AutopilotProfile("ardupilot", "GUIDED_NOGPS", "GUIDED", "LOITER", "LAND", (("GUID_OPTIONS", 8.0),),
-                             None, 0.0, False)
+                             None, False, False)
 PROFILES = {"px4": PX4, "ardupilot": ARDUPILOT}
 
 
 @dataclass(frozen=True)
 class HandshakeSettings:
-    """The target's handshake section: takeoff altitude and the steps' timeouts (seconds)."""
+    """The target's handshake section (offboard_ctrl.targets.HandshakeConfig) as the steps use it: the takeoff
+    altitude, the telemetry to request ({message id: Hz}; the measurement's stamping message `rate_message`
+    must then arrive at >= min_rate_fraction of its rate), the hold before landing, each step's timeout (s)."""
     takeoff_altitude_m: float = 5.0
     takeoff_tolerance_m: float = 0.3
-    telemetry_rate_hz: float = 250.0         # requested for every telemetry message
-    min_rate_fraction: float = 0.5           # measured rate >= this x requested, or the step fails
-    telemetry_messages: tuple = ()           # message ids to request (the link's sources)
+    telemetry_hz: tuple = ()                 # ((message id, Hz), ...) requested with SET_MESSAGE_INTERVAL
+    rate_message: int = 31                   # ATTITUDE_QUATERNION: the stamping message of the measurements
+    min_rate_fraction: float = 0.5
+    stream_before_switch_s: float = 1.5      # PX4 (ArduCopter streams none: see pre_mission_steps)
     hold_s: float = 2.0                      # the hand-back's hold before landing
-    timeouts_s: dict = field(default_factory=lambda: {
-        "heartbeat": 10.0, "telemetry": 5.0, "params": 5.0, "armable": 60.0, "mode": 5.0, "arm": 30.0,
-        "takeoff": 40.0, "stream": 5.0, "switch": 5.0, "hold": 10.0, "land": 5.0, "landed": 90.0,
-        "disarmed": 15.0})
+    timeouts_s: dict = field(default_factory=lambda: dict.fromkeys(
+        ("heartbeat", "telemetry", "params", "armable", "mode", "arm", "takeoff", "stream", "switch", "hold",
+         "land", "landed", "disarmed"), 30.0))
+
+    @classmethod
+    def from_target(cls, handshake, telemetry_hz: dict, rate_message: int, takeoff_altitude_m: float):
+        """From a target's handshake section, its requested rates, and the mission's start altitude."""
+        timeouts = dict.fromkeys(cls().timeouts_s, handshake.step_timeout_s)
+        timeouts["heartbeat"] = handshake.heartbeat_timeout_s
+        return cls(takeoff_altitude_m=takeoff_altitude_m, telemetry_hz=tuple(telemetry_hz.items()),
+                   rate_message=rate_message, stream_before_switch_s=handshake.stream_before_switch_s,
+                   timeouts_s=timeouts)
 
 
 # -- the steps ---------------------------------------------------------------------------------------------------------
@@ -175,37 +187,38 @@ class WaitHeartbeat(Step):
 
 
 class RequestTelemetry(Step):
-    """SET_MESSAGE_INTERVAL for each message at the control rate (HEARTBEAT at 10 Hz, so that a mode change by
-    someone else is seen within 0.1 s; EXTENDED_SYS_STATE at 2 Hz); ok once every one is ACKed (any result: a
-    firmware that streams it anyway may refuse the request) and the measured rate is high enough."""
+    """SET_MESSAGE_INTERVAL for each message at its rate (plus HEARTBEAT at 10 Hz, so that a mode change by
+    someone else is seen within 0.1 s, and EXTENDED_SYS_STATE at 2 Hz); ok once every request is ACKed (any
+    result: a firmware that streams a message anyway may refuse the request) and the measurements arrive at
+    >= min_fraction of the stamping message's rate."""
     name, title = "telemetry", "request telemetry at the control rate"
 
-    def __init__(self, messages: tuple, rate_hz: float, min_fraction: float):
+    def __init__(self, telemetry_hz: tuple, rate_message: int, min_fraction: float):
         super().__init__()
-        self.messages, self.rate_hz, self.min_hz = tuple(messages), rate_hz, rate_hz * min_fraction
-        self.acks = {}
+        rates = dict(SLOW_STREAMS_HZ)
+        rates.update((m, hz) for m, hz in telemetry_hz if hz > 0)
+        self.rates = rates
+        self.min_hz = dict(telemetry_hz).get(rate_message, 0.0) * min_fraction
+        self.acks = []
 
     def _sends(self):
-        return [Send("command", (CMD_SET_MESSAGE_INTERVAL, float(m), 1e6 / SLOW_STREAMS_HZ.get(m, self.rate_hz)))
-                for m in self.messages]
+        return [Send("command", (CMD_SET_MESSAGE_INTERVAL, float(m), 1e6 / hz)) for m, hz in self.rates.items()]
 
     def begin(self, obs):
         self._began = self._sent_at = obs.now_s
         return self._sends()
 
     def update(self, obs, events):
-        n_acks = 0
         for ev in events:
             if isinstance(ev, CommandAck) and ev.command == CMD_SET_MESSAGE_INTERVAL:
-                n_acks += 1
-                self.acks[len(self.acks)] = ev.result_name or str(ev.result)
+                self.acks.append(ev.result_name or str(ev.result))
         hz = obs.telemetry_hz
-        self.detail = (f"ACKs {', '.join(self.acks.values()) or 'none'}; measured "
+        self.detail = (f"ACKs {', '.join(self.acks) or 'none'}; measured "
                        f"{'no' if hz is None else f'{hz:.0f} Hz of'} complete telemetry (need >= {self.min_hz:.0f})")
         settled = obs.now_s - self._began >= 1.0        # the rate is measured over a second after the request
-        if settled and len(self.acks) >= len(self.messages) and hz is not None and hz >= self.min_hz:
+        if settled and len(self.acks) >= len(self.rates) and hz is not None and hz >= self.min_hz:
             self.result = "ok"
-        elif obs.now_s - self._sent_at >= 2.0 and len(self.acks) < len(self.messages):
+        elif obs.now_s - self._sent_at >= 2.0 and len(self.acks) < len(self.rates):
             self._sent_at = obs.now_s
             self.acks.clear()
             return self._sends()
@@ -427,13 +440,13 @@ def pre_mission_steps(profile: AutopilotProfile, s: HandshakeSettings) -> list:
     params = profile.params
     if profile.takeoff_alt_param:
         params = params + ((profile.takeoff_alt_param, float(s.takeoff_altitude_m)),)
-    steps = [WaitHeartbeat(), RequestTelemetry(s.telemetry_messages, s.telemetry_rate_hz, s.min_rate_fraction),
+    steps = [WaitHeartbeat(), RequestTelemetry(s.telemetry_hz, s.rate_message, s.min_rate_fraction),
              SetParams(params), WaitArmable()]
     if profile.takeoff_mode:
         steps.append(SetMode(profile.takeoff_mode, profile))
     steps += [Arm(), Takeoff(profile, s.takeoff_altitude_m, s.takeoff_tolerance_m)]
-    if profile.stream_before_switch_s > 0:
-        steps.append(StreamSetpoints(profile.stream_before_switch_s))
+    if profile.streams_before_switch:
+        steps.append(StreamSetpoints(s.stream_before_switch_s))
     steps.append(SetMode(profile.offboard_mode, profile, name="switch"))
     return steps
 

@@ -97,13 +97,18 @@ class FastMessage:
 class Mavlink2Decoder:
     """Datagrams -> messages for one pymavlink MAVLink object (its parser is used for the slow path)."""
 
-    def __init__(self, mav, fast=(), wanted=None, raw=True, strict=False):
+    def __init__(self, mav, fast=(), wanted=None, raw=True, strict=False, skip_unknown=False):
         """`fast`: FastMessage of the per-frame types; `wanted`: None (decode all) or the ids to decode: others
         are CRC-checked and returned with msg None (ids outside the dialect unchecked, also None); `raw` False:
         4-tuples without the message's bytes; `strict`: MAVLink 2 only, no byte-by-byte resynchronisation (a
         datagram over MAX_DATAGRAM_BYTES, or a part that does not start with the MAVLink 2 marker, is rejected
-        at once: O(1) for junk)."""
+        at once: O(1) for junk); `skip_unknown` (with strict and `wanted`): a message whose id is outside this
+        (common) dialect is stepped over by its header's length and counted in `unknown` instead of ending the
+        datagram (a real autopilot packs its own dialect's messages, PX4 development.xml or ArduPilot's
+        ardupilotmega.xml, into the same datagrams as the telemetry)."""
         self.strict = strict
+        self.skip_unknown = skip_unknown
+        self.unknown = 0
         self.mav = mav
         mav.robust_parsing = True               # bad bytes come back as MAVLink_bad_data, not exceptions
         self.fast = {f.msg_id: (f._extra, f.unpack) for f in fast}
@@ -138,6 +143,10 @@ class Mavlink2Decoder:
                 msg = spec[1](datagram[i + HEADER_LEN:body_end])
             elif wanted is not None and msg_id not in wanted and not incompat & ~_SIGNED and crc is not None:
                 cls = _MAP.get(msg_id)
+                if cls is None and strict and self.skip_unknown:
+                    self.unknown += 1
+                    i = end
+                    continue
                 if cls is None and strict or cls is not None and not crc_ok(datagram, i, body_end, cls.crc_extra):
                     return out, False           # strict: an id outside the dialect cannot be CRC-checked
                 msg = None

@@ -26,7 +26,9 @@ CFG = load_plant_config()
 class World:
     def __init__(self, dialect: str, log_dir, start_ned_m=(0.0, 0.0, 0.0)):
         mav = dataclasses.replace(CFG.mavlink, dialect=dialect, controller_address="ctrl:2", gcs_address="gcs:3")
-        cfg = dataclasses.replace(CFG, mavlink=mav, clock=dataclasses.replace(CFG.clock, mode="realtime"))
+        # 250 Hz frames on 500 Hz physics: PX4 SIH's rate, and a quarter of the packaged plant's cost per second
+        cfg = dataclasses.replace(CFG, mavlink=mav, clock=dataclasses.replace(CFG.clock, mode="realtime"),
+                                  physics_rate_hz=500.0, frame_rate_hz=250.0)
         self.plant_t, ctrl_t, self.gcs_t = memory_net()
         self.proc = PlantProcess(cfg, load_vehicle(), RunOptions(start_ned_m=start_ned_m, log_dir=log_dir),
                                  self.plant_t)

@@ -12,8 +12,10 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from autopilot_world import World
-from offboard_ctrl._setpath_standin import EnvelopeLimits, load_target
-from offboard_ctrl.autopilot_links import EXIT_DEAD_PEER, EXIT_ENVELOPE, EXIT_MODE_TAKEN, LINKS
+from offboard_ctrl.autopilot_links import EXIT_DEAD_PEER, EXIT_ENVELOPE, EXIT_MODE_TAKEN, LINKS, telemetry_plan
+from offboard_ctrl.envelope import SafetyEnvelope
+from offboard_ctrl.setpoint_path import SetpointPath
+from offboard_ctrl.targets import load_target
 from offboard_ctrl.autopilot_run import EXIT_HANDSHAKE, fly_autopilot
 from offboard_ctrl.config import load_controller_config
 from offboard_ctrl.handshake import HandshakeSettings
@@ -25,26 +27,49 @@ from vehicle_interface.waypoints import MissionPlan, Waypoint
 VEHICLE = load_vehicle()
 ALT_M = 1.0
 PLAN = MissionPlan("hover1", (0.0, 0.0, ALT_M), 0.0, (Waypoint((0.0, 0.0, ALT_M), 0.0, 1.0),))
-SETTINGS = HandshakeSettings(takeoff_altitude_m=ALT_M, hold_s=0.5)
+PACKAGED = {"px4": "px4_sih", "ardupilot": "ardupilot_json"}
+
+
+def plant_target(dialect: str):
+    """The packaged target of the firmware, flying the plant's vehicle: its dialects take the thrust linearly
+    (sitl_plant.inner_loops: t x max_thrust_n), so the curve is linear through m g / max_thrust_n."""
+    t = load_target(PACKAGED[dialect])
+    sp = t.config.setpoint
+    curve = dataclasses.replace(sp.thrust_curve, hover_thrust_01=VEHICLE.mass_kg * VEHICLE.gravity_m_s2
+                                / VEHICLE.max_thrust_n, firmware_expo=0.0, spin_min_01=0.0, spin_max_01=1.0,
+                                motor_expo=0.0, motor_actuator_range_01=(0.0, 1.0), angle_boost=False)
+    cfg = dataclasses.replace(t.config, setpoint=dataclasses.replace(sp, thrust_curve=curve))
+    return dataclasses.replace(t, config=cfg, vehicle=VEHICLE)
+
+
+def settings(dialect, **kw):
+    t = plant_target(dialect)
+    tel = telemetry_plan(t.config.telemetry)
+    s = HandshakeSettings.from_target(t.config.handshake, tel.rates_hz, tel.rate_message, ALT_M)
+    return dataclasses.replace(s, hold_s=0.5, **kw)
 
 
 class Flight:
     """One flight of a link against a World; `run()` -> exit code; the measurements the controller flew on and
     the stderr lines are kept."""
 
-    def __init__(self, dialect, tmp_path, limits=EnvelopeLimits(), plan=PLAN, settings=SETTINGS):
+    def __init__(self, dialect, tmp_path, limits=None, plan=PLAN, settings=None):
         self.world = World(dialect, tmp_path / "plant")
-        target = dataclasses.replace(load_target(None, VEHICLE), envelope=limits)
-        self.link = LINKS[dialect](self.world.ctrl, target.setpoint_path(), target.make_envelope,
-                                   clock=self.world.now, link_loss_s=1.0)
-        self.plan, self.settings, self.tmp = plan, settings, tmp_path
+        target = plant_target(dialect)
+        tel = telemetry_plan(target.config.telemetry)
+        envelope = SafetyEnvelope(dataclasses.replace(target.config.envelope, **(limits or {})))
+        self.link = LINKS[dialect](self.world.ctrl, SetpointPath.for_target(target), envelope.with_home,
+                                   source=tel.source, imu_message=tel.imu_message, clock=self.world.now,
+                                   link_loss_s=target.config.handshake.link_loss_timeout_s)
+        self.rate_hz = tel.rates_hz[tel.rate_message]
+        self.plan, self.settings, self.tmp = plan, settings or globals()["settings"](dialect), tmp_path
         self.flown = []                       # (mission t_s, pos_ned_m) of every measurement the controller got
         self.err = io.StringIO()
 
     def run(self) -> int:
-        controller = make_controller("SF-DOBC", load_controller_config(None), VEHICLE, None, 250.0)
+        controller = make_controller("SF-DOBC", load_controller_config(None), VEHICLE, None, self.rate_hz)
         log = RunLog(self.tmp / "ctrl")
-        opts = LoopOptions(listen_port=0, peer_timeout_s=1.0, max_time_jump_s=0.04)
+        opts = LoopOptions(listen_port=0, peer_timeout_s=1.0, max_time_jump_s=10 / self.rate_hz)
         link, flown = self.link, self.flown
         poll = link.poll
 
@@ -91,8 +116,8 @@ def test_handshake_mission_and_hand_back_each_step_checked(tmp_path, dialect, of
     assert not f.world.commander.armed and f.world.proc.plant.landed
     # the mission: time from 0 at the switch, 250 Hz of the autopilot's telemetry, flown at the start point
     times = [t for t, _ in f.flown]
-    assert times[0] == pytest.approx(0.0, abs=0.005) and times[-1] >= PLAN.duration_s
-    assert len(times) == pytest.approx(250 * PLAN.duration_s, rel=0.05)
+    assert 0.0 < times[0] <= 2.0 / f.rate_hz and times[-1] >= PLAN.duration_s   # the first after the switch
+    assert len(times) == pytest.approx(f.rate_hz * PLAN.duration_s, rel=0.05)
     assert all(b > a for a, b in zip(times, times[1:]))                       # newest only, never a re-send
     start = (0.0, 0.0, -ALT_M)
     worst = max(math.dist(p, start) for _, p in f.flown)
@@ -124,7 +149,7 @@ def test_px4_mode_change_by_a_gcs_stops_commanding_at_once_and_never_switches_ba
     assert "POSCTL" in f.reason and "stopped commanding" in f.reason
     # the HEARTBEAT streams at 10 Hz (the handshake asked): the take-over is seen within 0.1 s + a frame, and
     # nothing is sent after it was seen
-    assert f.world.received() - marks["sent_before"] <= 0.1 * 250 + 1
+    assert f.world.received() - marks["sent_before"] <= 0.1 * f.rate_hz + 1
     assert f.world.received() == f.link.setpoints_sent
     assert f.modes[-1] == "POSCTL" and f.modes.count("OFFBOARD") == 1
     assert "not handing back" in f.text
@@ -132,10 +157,11 @@ def test_px4_mode_change_by_a_gcs_stops_commanding_at_once_and_never_switches_ba
 
 
 def test_envelope_breach_hands_back_hold_then_land_and_says_why(tmp_path):
-    # a geofence of 2 cm around the takeoff point's vertical: the vehicle at 1 m is outside it at once
-    f = Flight("px4", tmp_path, limits=EnvelopeLimits(box_half_m=(10.0, 10.0, 0.02)))
+    # a geofence 0.5 m high: the vehicle hovering at 1 m is outside it at the first setpoint
+    f = Flight("px4", tmp_path, limits={"geofence_max_up_m": 0.5})
     assert f.run() == EXIT_ENVELOPE
-    assert "safety envelope: geofence" in f.reason and "handing the vehicle back" in f.reason
+    assert "safety envelope: geofence: 1.0 m above the takeoff point (limit 0.5 m)" in f.reason
+    assert "handing the vehicle back" in f.reason
     modes = f.modes
     assert modes[modes.index("OFFBOARD") + 1:][:2] == ["AUTO.LOITER", "AUTO.LAND"]
     assert not f.world.commander.armed and f.world.proc.plant.landed
@@ -147,11 +173,11 @@ def test_a_non_finite_setpoint_is_never_sent_and_hands_back(tmp_path):
     f = Flight("px4", tmp_path)
     f.link.commanding = True
     f.link.newest = _meas()
-    f.link.envelope = load_target(None, VEHICLE).make_envelope((0.0, 0.0, 0.0))
+    f.link.envelope = SafetyEnvelope(plant_target("px4").config.envelope)
     f.link._t0_us = 0
     sent = f.link.send_setpoint(0, math.nan, (0.0, 0.0, 0.0))
     assert all(math.isnan(x) for x in sent) and f.link.setpoints_sent == 0
-    assert f.link.exit[0] == EXIT_ENVELOPE and "non-finite" in f.link.exit[1]
+    assert f.link.exit[0] == EXIT_ENVELOPE and "not finite" in f.link.exit[1]
     assert not f.link.commanding
 
 
@@ -174,11 +200,14 @@ def test_link_loss_stops_with_exit_3_and_sends_nothing_more(tmp_path):
 
 
 def test_a_handshake_step_that_times_out_is_named_and_nothing_is_flown(tmp_path):
-    settings = dataclasses.replace(SETTINGS, telemetry_rate_hz=5000.0)       # more than the vehicle can stream
-    f = Flight("px4", tmp_path, settings=settings)
+    s = settings("px4")
+    s = dataclasses.replace(s, telemetry_hz=tuple((m, 5000.0) for m, _ in s.telemetry_hz),   # beyond the plant
+                            timeouts_s=dict(s.timeouts_s, telemetry=3.0))
+    f = Flight("px4", tmp_path, settings=s)
     assert f.run() == EXIT_HANDSHAKE
     assert f.reason.startswith("handshake failed: request telemetry at the control rate: timed out")
-    assert "need >= 2500" in f.reason
+    assert f.reason.endswith("(3 s)")
+    assert "need >= 2500" in f.reason          # half the 5000 Hz asked for
     assert not f.world.commander.armed and f.world.received() == 0
 
 
@@ -209,8 +238,9 @@ def _frame(t_ms, z=-1.0):
 def bare_link():
     from vehicle_interface.transport import MemoryTransport
     ours, theirs = MemoryTransport.pair("ctrl", "ap")
-    target = load_target(None, VEHICLE)
-    return LINKS["px4"](ours, target.setpoint_path(), target.make_envelope, clock=lambda: 0.0), theirs
+    target = plant_target("px4")
+    return LINKS["px4"](ours, SetpointPath.for_target(target), SafetyEnvelope(target.config.envelope).with_home,
+                        clock=lambda: 0.0), theirs
 
 
 def test_the_autopilot_is_pinned_at_its_heartbeat_and_strangers_are_ignored(bare_link):
@@ -267,3 +297,21 @@ def test_scaled_imu_is_milli_g(bare_link):
         link.on_datagram(_packet(m), "ap")
     (meas,) = link.poll(0.0)
     assert meas.specific_force_frd_m_s2 == pytest.approx((0.0, 0.0, -9.80665))
+
+
+def _foreign_dialect_packet(msg_id=42001, payload=b"\x01\x02\x03"):
+    """A MAVLink 2 packet of an id outside common.xml (as PX4's development.xml or ArduPilot's own messages)."""
+    import struct
+    head = struct.pack("<BBBBBBBHB", 0xFD, len(payload), 0, 0, 0, 1, 1, msg_id & 0xFFFF, msg_id >> 16)
+    return head + payload + b"\x00\x00"                     # its CRC cannot be checked without its dialect
+
+
+def test_a_message_of_the_firmwares_own_dialect_is_stepped_over_not_the_datagram_lost(bare_link):
+    link, ap = bare_link
+    pos, imu, att = (_packet(m) for m in _frame(100))
+    link.on_datagram(_packet(_heartbeat()) + _foreign_dialect_packet() + pos + imu + _foreign_dialect_packet() + att,
+                     "ap")
+    (meas,) = link.poll(0.0)
+    assert meas.time_usec == 100_000 and link.mode == "AUTO.LOITER"
+    assert link.codec.unknown == 2 and link.codec.malformed == 0
+    assert link.stats()["other_dialect_messages"] == 2

@@ -61,22 +61,23 @@ def test_a_parameter_that_does_not_stick_times_out_naming_it():
 
 
 def test_telemetry_needs_the_acks_and_the_measured_rate():
-    step = hs.RequestTelemetry((31, 32, 0, 245), 250.0, 0.5)
+    step = hs.RequestTelemetry(((31, 250.0), (32, 250.0), (105, 0.0)), 31, 0.5)        # 0 Hz: not requested
     h, turns = _run(step, [(Observation(0.5, telemetry_hz=250.0), [CommandAck(511, 0, "ACCEPTED")] * 4),
                            (Observation(1.2, telemetry_hz=90.0), []),
                            (Observation(1.4, telemetry_hz=200.0), [])])
     sent = turns[0][1:]
-    assert [a.args[1:] for a in sent] == [(31.0, 4000.0), (32.0, 4000.0), (0.0, 100000.0), (245.0, 500000.0)]
+    assert sorted(a.args[1:] for a in sent) == [(0.0, 100000.0), (31.0, 4000.0), (32.0, 4000.0), (245.0, 500000.0)]
     assert len(h.report) == 1 and h.report[0].result == "ok" and "200 Hz" in h.report[0].detail
     assert h.report[0].seconds == 1.4                                     # not before the second of measuring
 
 
 def test_telemetry_too_slow_fails_with_the_figures():
-    step = hs.RequestTelemetry((31,), 250.0, 0.5)
-    h, _ = _run(step, [(Observation(0.1), [CommandAck(511, 3, "UNSUPPORTED")]),
+    step = hs.RequestTelemetry(((31, 250.0),), 31, 0.5)
+    h, _ = _run(step, [(Observation(0.1), [CommandAck(511, 3, "UNSUPPORTED"), CommandAck(511, 0, "ACCEPTED"),
+                                           CommandAck(511, 0, "ACCEPTED")]),
                        (Observation(6.0, telemetry_hz=40.0), [])], {"telemetry": 5.0})
-    assert h.failed == ("request telemetry at the control rate: timed out: ACKs UNSUPPORTED; measured 40 Hz of "
-                        "complete telemetry (need >= 125) (5 s)")
+    assert h.failed == ("request telemetry at the control rate: timed out: ACKs UNSUPPORTED, ACCEPTED, ACCEPTED; "
+                        "measured 40 Hz of complete telemetry (need >= 125) (5 s)")
 
 
 def test_arm_refusals_are_reported_and_the_command_resent_until_armed():
@@ -105,6 +106,7 @@ def test_takeoff_waits_for_the_altitude_settled_and_px4_back_in_hold():
 
 def test_the_sequences_per_firmware():
     s = hs.HandshakeSettings(takeoff_altitude_m=5.0)
+    assert hs.HandshakeSettings(stream_before_switch_s=1.0).stream_before_switch_s == 1.0
     px4 = [st.title for st in hs.pre_mission_steps(PX4, s)]
     ardu = [st.title for st in hs.pre_mission_steps(ARDUPILOT, s)]
     assert px4[-2:] == ["stream setpoints for 1.5 s before the switch", "switch to OFFBOARD"]
