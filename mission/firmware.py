@@ -13,6 +13,7 @@ from __future__ import annotations
 import os
 import shutil
 import socket
+import tarfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -42,6 +43,30 @@ class Firmware:
     binary: Path
     defaults: tuple = ()
     rootfs_etc: Path | None = None
+
+
+TGZ = {ARDUPILOT: "ardupilot-copter-sitl.tgz", PX4: "px4-sitl-sih.tgz"}     # the prebuilt SITLs' archives
+TGZ_BINARY = {ARDUPILOT: Path("arducopter"), PX4: Path("bin") / "px4"}       # the executable inside the folder
+
+
+def autopilots_dir(environ=os.environ, checkout: Path = Path(__file__).resolve().parents[1]) -> Path:
+    """Where the prebuilt SITL archives are: $SITL_AUTOPILOTS_DIR if set, else <checkout>/../shared/autopilots."""
+    given = environ.get("SITL_AUTOPILOTS_DIR")
+    return Path(given) if given else checkout.parent / "shared" / "autopilots"
+
+
+def unpack(tgz: Path, into: Path) -> Path:
+    """Unpack a prebuilt SITL `tgz` into the folder `into` (never into the project); the folder it holds (the
+    archive's one top-level entry). Paths outside `into` are refused where tarfile can (Python >= 3.11.4)."""
+    with tarfile.open(tgz) as tar:
+        top = {Path(m.name).parts[0] for m in tar.getmembers() if m.name not in ("", ".")}
+        if hasattr(tarfile, "data_filter"):
+            tar.extractall(into, filter="tar")
+        else:
+            tar.extractall(into)
+    if len(top) != 1:
+        raise FirmwareError(f"{tgz}: expected one top-level folder, found {sorted(top)}")
+    return into / top.pop()
 
 
 def find_firmware(kind: str, binary: str | os.PathLike | None = None, which=shutil.which) -> Firmware:

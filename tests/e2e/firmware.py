@@ -11,13 +11,13 @@ test on CI (CI=true) and skips it elsewhere, with one line saying how to get the
 from __future__ import annotations
 
 import os
-import tarfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
-from mission.firmware import ArduPilotPorts, ardupilot_command
+from mission.firmware import ArduPilotPorts, ardupilot_command, unpack  # noqa: F401  (unpack: tests)
+from mission.firmware import autopilots_dir as firmware_dir
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -39,9 +39,8 @@ class Firmware:
 
 
 def autopilots_dir(environ=os.environ, repo: Path = REPO) -> Path:
-    """$SITL_AUTOPILOTS_DIR if set, else <repo>/../shared/autopilots."""
-    given = environ.get("SITL_AUTOPILOTS_DIR")
-    return Path(given) if given else repo.parent / "shared" / "autopilots"
+    """$SITL_AUTOPILOTS_DIR if set, else <repo>/../shared/autopilots (mission.firmware.autopilots_dir)."""
+    return firmware_dir(environ, repo)
 
 
 def missing_message(tgz: Path) -> str:
@@ -59,19 +58,6 @@ def locate(name: str, environ=os.environ, repo: Path = REPO) -> Path:
     if environ.get("CI", "").lower() == "true":
         pytest.fail(missing_message(tgz), pytrace=False)
     pytest.skip(missing_message(tgz))
-
-
-def unpack(tgz: Path, into: Path) -> Path:
-    """Unpack `tgz` into `into`; the folder it holds (the tgz's one top-level entry)."""
-    with tarfile.open(tgz) as tar:
-        top = {Path(m.name).parts[0] for m in tar.getmembers() if m.name not in ("", ".")}
-        if hasattr(tarfile, "data_filter"):       # Python >= 3.10.12 / 3.11.4: refuse paths outside `into`
-            tar.extractall(into, filter="tar")
-        else:
-            tar.extractall(into)
-    if len(top) != 1:
-        raise RuntimeError(f"{tgz}: expected one top-level folder, found {sorted(top)}")
-    return into / top.pop()
 
 
 @pytest.fixture(scope="session")
