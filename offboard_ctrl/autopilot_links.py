@@ -17,8 +17,11 @@ only while commanding. The safety envelope checks every setpoint: a breach or a 
 commanding and sets `exit` (EXIT_ENVELOPE, the reason): the runner hands the vehicle back (hold, then land).
 HEARTBEAT: mode and armed tracked; while commanding, a mode other than the offboard one (a pilot, a GCS or the
 autopilot's own failsafe) stops commanding AT ONCE (before any further setpoint) and sets `exit`
-(EXIT_MODE_TAKEN): never switched back. No HEARTBEAT for `link_loss_s` while commanding: `exit`
-(EXIT_DEAD_PEER). COMMAND_ACK, PARAM_VALUE and STATUSTEXT become handshake events (`take_events`).
+(EXIT_MODE_TAKEN): never switched back. The mode is known from the HEARTBEAT: the handshake asks for it at 10 Hz
+(ArduCopter and the plant's dialects stream it so; PX4 refuses and keeps 1 Hz, so there a take-over is seen up
+to 1 s late, while PX4 itself already ignores the setpoints). No HEARTBEAT for max(link_loss_s,
+HEARTBEAT_LOSS_S) while commanding: `exit` (EXIT_DEAD_PEER); telemetry silence for link_loss_s is the loop's
+own peer timeout (exit 3 too). COMMAND_ACK, PARAM_VALUE and STATUSTEXT become handshake events (`take_events`).
 
 The autopilot is pinned as SitlActuatorLink pins its vehicle: its address (given, or learnt from its first
 HEARTBEAT) and system + component id (given, or that HEARTBEAT's); anything else is counted in `ignored` and
@@ -45,6 +48,7 @@ EXIT_DEAD_PEER = 3               # as the loop's own dead-peer exit (offboard_ct
 EXIT_MODE_TAKEN = 6              # a pilot / GCS / failsafe took the vehicle: we stopped commanding
 EXIT_ENVELOPE = 7                # an envelope breach or NaN: handed back to the autopilot
 MG_TO_M_S2 = 9.80665e-3
+HEARTBEAT_LOSS_S = 3.5           # three missed 1 Hz HEARTBEATs and a half
 
 _WANTED = (c.MSG_ID_HEARTBEAT, c.MSG_ID_ATTITUDE_QUATERNION, c.MSG_ID_LOCAL_POSITION_NED, c.MSG_ID_ODOMETRY,
            c.MSG_ID_HIGHRES_IMU, c.MSG_ID_SCALED_IMU, c.MSG_ID_RAW_IMU, c.MSG_ID_COMMAND_ACK, c.MSG_ID_PARAM_VALUE,
@@ -74,6 +78,8 @@ class AutopilotLink:
         self.vehicle_address = vehicle_address
         self.pinned_address = transport.resolve(vehicle_address) if vehicle_address is not None else None
         self.link_loss_s, self.clock = link_loss_s, clock
+        # PX4 refuses a faster HEARTBEAT (measured: SET_MESSAGE_INTERVAL FAILED): 1 Hz, so three missed ones
+        self.heartbeat_loss_s = max(link_loss_s, HEARTBEAT_LOSS_S)
         self.ignored = {"wrong_address": 0, "wrong_system": 0, "wrong_component": 0, "not_an_autopilot": 0,
                         "before_heartbeat": 0}
         self.datagrams = self.telemetry_messages = self.superseded_frames = self.setpoints_sent = 0
@@ -229,9 +235,12 @@ class AutopilotLink:
         return [self.to_mission(meas)] if self._t0_us is not None else [meas]
 
     def _check_alive(self, now: float) -> None:
-        if self.commanding and self.last_heartbeat_at is not None and now - self.last_heartbeat_at > self.link_loss_s:
-            self._stop(EXIT_DEAD_PEER, f"autopilot link lost: no HEARTBEAT for {self.link_loss_s:g} s; stopped "
-                                       "commanding (its own offboard-loss failsafe takes over)")
+        """No HEARTBEAT for heartbeat_loss_s while commanding: the link is lost (telemetry silence for
+        link_loss_s is the loop's own peer timeout)."""
+        if self.commanding and self.last_heartbeat_at is not None \
+                and now - self.last_heartbeat_at > self.heartbeat_loss_s:
+            self._stop(EXIT_DEAD_PEER, f"autopilot link lost: no HEARTBEAT for {self.heartbeat_loss_s:g} s; "
+                                       "stopped commanding (its own offboard-loss failsafe takes over)")
 
     def telemetry_hz(self) -> float | None:
         """Complete measurements per second over the last RATE_WINDOW_S (None before the first)."""

@@ -32,6 +32,8 @@ LANDED_ON_GROUND = 1
 MSG_HEARTBEAT = 0
 MSG_EXTENDED_SYS_STATE = 245
 SLOW_STREAMS_HZ = {MSG_HEARTBEAT: 10.0, MSG_EXTENDED_SYS_STATE: 2.0}   # the mode (a take-over seen within 0.1 s)
+MESSAGE_NAMES = {0: "HEARTBEAT", 245: "EXTENDED_SYS_STATE", 31: "ATTITUDE_QUATERNION", 32: "LOCAL_POSITION_NED",
+                 105: "HIGHRES_IMU", 26: "SCALED_IMU", 27: "RAW_IMU", 331: "ODOMETRY"}
 RESEND_S = 1.0                    # a command or request not answered (or refused) is sent again after this
 
 
@@ -90,7 +92,8 @@ class Say(NamedTuple):
 class AutopilotProfile:
     name: str                               # "px4" | "ardupilot"
     offboard_mode: str                      # the mode the controller flies in
-    takeoff_mode: str | None                # the mode to take off in (None: the takeoff command picks it)
+    arm_mode: str                           # armed and taken off in (PX4: Hold, the takeoff command switches; it
+                                            # keeps the last user mode after a disarm, OFFBOARD would refuse to arm)
     hold_mode: str
     land_mode: str
     params: tuple                           # ((name, value), ...) the link needs, set and read back
@@ -107,7 +110,7 @@ class AutopilotProfile:
         return (1.0, float(ARDUCOPTER_MODE_NUMBERS[mode]), 0.0)
 
 
-PX4 = AutopilotProfile("px4", "OFFBOARD", None, "AUTO.LOITER", "AUTO.LAND", (("COM_RC_IN_MODE", 4.0),),
+PX4 = AutopilotProfile("px4", "OFFBOARD", "AUTO.LOITER", "AUTO.LOITER", "AUTO.LAND", (("COM_RC_IN_MODE", 4.0),),
                        "MIS_TAKEOFF_ALT", True, True)
 ARDUPILOT = AutopilotProfile("ardupilot", "GUIDED_NOGPS", "GUIDED", "LOITER", "LAND", (("GUID_OPTIONS", 8.0),),
                              None, False, False)
@@ -163,7 +166,14 @@ class Step:
 
 
 class _Resending(Step):
-    """Sends `message()` at begin and again every RESEND_S until the step ends."""
+    """Sends `message()` at begin and again every RESEND_S until the step ends; a refusal is said once per new
+    reason (`refused`)."""
+
+    def refused(self, text: str) -> list:
+        if text == self.detail:
+            return []
+        self.detail = text
+        return [Say(f"{self.title}: {text}", warning=True)]
 
     def begin(self, obs):
         self._sent_at = obs.now_s
@@ -213,7 +223,8 @@ class RequestTelemetry(Step):
             if isinstance(ev, CommandAck) and ev.command == CMD_SET_MESSAGE_INTERVAL:
                 self.acks.append(ev.result_name or str(ev.result))
         hz = obs.telemetry_hz
-        self.detail = (f"ACKs {', '.join(self.acks) or 'none'}; measured "
+        acks = [f"{MESSAGE_NAMES.get(m, m)} {self.rates[m]:g} Hz {a}" for m, a in zip(self.rates, self.acks)]
+        self.detail = (f"ACKs {', '.join(acks) or 'none'}; measured "
                        f"{'no' if hz is None else f'{hz:.0f} Hz of'} complete telemetry (need >= {self.min_hz:.0f})")
         settled = obs.now_s - self._began >= 1.0        # the rate is measured over a second after the request
         if settled and len(self.acks) >= len(self.rates) and hz is not None and hz >= self.min_hz:
@@ -303,8 +314,7 @@ class SetMode(_Resending):
         out = []
         for ev in events:
             if isinstance(ev, CommandAck) and ev.command == CMD_DO_SET_MODE and ev.result != RESULT_ACCEPTED:
-                self.detail = f"refused: {ev.result_name or ev.result} (mode {obs.mode})"
-                out.append(Say(f"{self.title}: {self.detail}", warning=True))
+                out += self.refused(f"refused: {ev.result_name or ev.result} (mode {obs.mode})")
         if obs.mode == self.mode:
             self.detail = f"HEARTBEAT mode {obs.mode}"
             self.result = "ok"
@@ -322,8 +332,7 @@ class Arm(_Resending):
         out = []
         for ev in events:
             if isinstance(ev, CommandAck) and ev.command == CMD_COMPONENT_ARM_DISARM and ev.result != RESULT_ACCEPTED:
-                self.detail = f"refused: {ev.result_name or ev.result}"
-                out.append(Say(f"arm: {self.detail}", warning=True))
+                out += self.refused(f"refused: {ev.result_name or ev.result} (mode {obs.mode})")
         if obs.armed:
             self.detail = f"armed in {obs.mode}"
             self.result = "ok"
@@ -359,8 +368,7 @@ class Takeoff(_Resending):
                 if ev.result in (RESULT_ACCEPTED, RESULT_IN_PROGRESS):
                     self._accepted = True
                 else:
-                    self.detail = f"refused: {ev.result_name or ev.result}"
-                    out.append(Say(f"takeoff: {self.detail}", warning=True))
+                    out += self.refused(f"refused: {ev.result_name or ev.result}")
         if obs.pos_ned_m is not None:
             height = self.ground_ned_m[2] - obs.pos_ned_m[2]
             self.detail = f"height {height:.2f} m, mode {obs.mode}"
@@ -442,8 +450,7 @@ def pre_mission_steps(profile: AutopilotProfile, s: HandshakeSettings) -> list:
         params = params + ((profile.takeoff_alt_param, float(s.takeoff_altitude_m)),)
     steps = [WaitHeartbeat(), RequestTelemetry(s.telemetry_hz, s.rate_message, s.min_rate_fraction),
              SetParams(params), WaitArmable()]
-    if profile.takeoff_mode:
-        steps.append(SetMode(profile.takeoff_mode, profile))
+    steps.append(SetMode(profile.arm_mode, profile))
     steps += [Arm(), Takeoff(profile, s.takeoff_altitude_m, s.takeoff_tolerance_m)]
     if profile.streams_before_switch:
         steps.append(StreamSetpoints(s.stream_before_switch_s))

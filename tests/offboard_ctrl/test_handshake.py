@@ -76,16 +76,19 @@ def test_telemetry_too_slow_fails_with_the_figures():
     h, _ = _run(step, [(Observation(0.1), [CommandAck(511, 3, "UNSUPPORTED"), CommandAck(511, 0, "ACCEPTED"),
                                            CommandAck(511, 0, "ACCEPTED")]),
                        (Observation(6.0, telemetry_hz=40.0), [])], {"telemetry": 5.0})
-    assert h.failed == ("request telemetry at the control rate: timed out: ACKs UNSUPPORTED, ACCEPTED, ACCEPTED; "
-                        "measured 40 Hz of complete telemetry (need >= 125) (5 s)")
+    assert h.failed == ("request telemetry at the control rate: timed out: ACKs HEARTBEAT 10 Hz UNSUPPORTED, "
+                        "EXTENDED_SYS_STATE 2 Hz ACCEPTED, ATTITUDE_QUATERNION 250 Hz ACCEPTED; measured 40 Hz of "
+                        "complete telemetry (need >= 125) (5 s)")
 
 
 def test_arm_refusals_are_reported_and_the_command_resent_until_armed():
-    h, turns = _run(hs.Arm(), [(Observation(0.2, armed=False), [CommandAck(400, 1, "TEMPORARILY_REJECTED")]),
-                               (Observation(1.1, armed=False), []),
+    rejected = [CommandAck(400, 1, "TEMPORARILY_REJECTED")]
+    h, turns = _run(hs.Arm(), [(Observation(0.2, armed=False, mode="OFFBOARD"), rejected),
+                               (Observation(1.1, armed=False, mode="OFFBOARD"), []),
+                               (Observation(1.2, armed=False, mode="OFFBOARD"), rejected),     # the same reason
                                (Observation(1.5, armed=True, mode="AUTO.LOITER"), [])])
-    assert turns[1] == [Say("arm: refused: TEMPORARILY_REJECTED", warning=True)]
-    assert turns[2] == [Send("command", (400, 1.0))]
+    assert turns[1] == [Say("arm: refused: TEMPORARILY_REJECTED (mode OFFBOARD)", warning=True)]
+    assert turns[2] == [Send("command", (400, 1.0))] and turns[3] == []
     assert h.done and h.report[0].detail == "armed in AUTO.LOITER"
 
 
@@ -111,6 +114,8 @@ def test_the_sequences_per_firmware():
     ardu = [st.title for st in hs.pre_mission_steps(ARDUPILOT, s)]
     assert px4[-2:] == ["stream setpoints for 1.5 s before the switch", "switch to OFFBOARD"]
     assert "switch to GUIDED" in ardu and ardu[-1] == "switch to GUIDED_NOGPS"
+    # PX4 keeps the last user mode after a disarm (measured: OFFBOARD, which refuses to arm): Hold first
+    assert px4.index("switch to AUTO.LOITER") == px4.index("arm") - 1
     assert not any("stream" in t for t in ardu)            # a setpoint in GUIDED would take it off its position hold
     params = next(st for st in hs.pre_mission_steps(PX4, s) if isinstance(st, hs.SetParams)).todo
     assert params == [("COM_RC_IN_MODE", 4.0), ("MIS_TAKEOFF_ALT", 5.0)]
