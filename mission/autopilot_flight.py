@@ -46,7 +46,8 @@ from .launcher import (RESULTS, TAIL_LINES, Child, LaunchError, LaunchUsageError
 from .logs import CONTROLLER, GROUNDTRUTH, read_controller, read_groundtruth
 from .metrics import iae_per_axis, mission_frame_log
 
-HANDSHAKE_ALLOWANCE_S = 120.0      # wall time for boot, takeoff, hand-back and landing around the mission
+HANDSHAKE_ALLOWANCE_S = 240.0      # wall time for boot, takeoff, hand-back and landing around the mission
+PLANT_CLOSE_S = 120.0              # the plant's gzip of its ground truth at close (1,200 rows/s of flight)
 
 
 def tcp_port_listening(port: int) -> bool | None:
@@ -193,6 +194,7 @@ def fly_autopilot(mission: str, autopilot: str, binary: str | None = None, contr
     try:
         if autopilot == fw.ARDUPILOT:
             plant = _start("plant", _plant_args(plant_cfg, seed, ports.physics, run, plant_config), run, env=env)
+            plant.stop_timeout_s = PLANT_CLOSE_S
             children.append(plant)
             _wait_for(plant, lambda: udp_port_bound(ports.physics), f"the JSON physics port (UDP {ports.physics}) "
                       f"bound", 30.0)

@@ -131,6 +131,7 @@ class Child:
     out_path: Path
     tail: collections.deque = dataclasses.field(default_factory=lambda: collections.deque(maxlen=TAIL_LINES))
     reader: threading.Thread | None = None
+    stop_timeout_s: float = 5.0         # after SIGTERM, before SIGKILL (a plant compressing a long log needs more)
 
     def last_output(self) -> str:
         """The child's last output lines (read from its pipe, not from the disk); '(no output)' if none."""
@@ -153,7 +154,7 @@ class Child:
             return
         try:
             os.killpg(self.proc.pid, signal.SIGTERM)
-            self.proc.wait(timeout=5)
+            self.proc.wait(timeout=self.stop_timeout_s)
         except (ProcessLookupError, PermissionError):
             pass
         except subprocess.TimeoutExpired:

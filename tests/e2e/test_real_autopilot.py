@@ -158,4 +158,4 @@ def _no_process_left(res):
     for name, pid in res["processes"].items():
         with pytest.raises(ProcessLookupError):
             os.killpg(pid, 0)
-        assert not os.path.exists(f"/proc/{pid}"), f"{name} (pid {pid}) still there"
+        assert not os.path.exists(f"/proc/{pid}"), f"{name} (pid {pid}) still there"     # ours: reaped

@@ -31,7 +31,9 @@ envelope:
 handshake:
   takeoff_altitude_m: 5.0
   heartbeat_timeout_s: 30.0
-  step_timeout_s: 30.0
+  step_timeout_s: 120.0             # ArduCopter streams no LOCAL_POSITION_NED until its EKF has a position: ~45 s of
+                                    # simulated time after boot (GPS checks, gyro bias), slower than real time with
+                                    # JSON physics on a busy machine
   stream_before_switch_s: 1.0
   link_loss_timeout_s: 1.0
 telemetry:                          # ArduCopter's main loop runs at 400 Hz; streams are asked for at 200 Hz
