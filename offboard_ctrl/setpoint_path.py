@@ -1,16 +1,17 @@
 """The controller's thrust and body torques -> a setpoint a real autopilot accepts (SET_ATTITUDE_TARGET). Pure.
 
 Neither PX4 nor ArduCopter takes thrust and torque over MAVLink (../shared/autopilots/README.md); both take body
-rates + normalised thrust and attitude + normalised thrust. Two conversions, each with a horizon T:
+rates + normalised thrust and attitude + normalised thrust. Two conversions, each with a horizon T per body axis:
 - rates: omega_sp = omega + T J^-1 (tau - omega x J omega) (Euler's equation, FRD): the rate the demanded
   angular acceleration reaches after T. The autopilot's rate PID turns the error omega_sp - omega back into a
-  torque, about K_P tau_max (omega_sp - omega) (normalised P gain K_P, torque scale tau_max), so T = J /
-  (K_P tau_max) returns the demanded torque on each axis; a longer T demands more (see docs/real_autopilot.md
-  for the measured choice).
-- attitude: q_sp = q (x) exp((omega T + alpha T^2 / 2) / 2): the attitude the same constant angular
-  acceleration reaches after T (body frame), or the controller's own attitude demand when it has one.
+  torque of about K_P tau_unit (omega_sp - omega) (K_P its normalised P gain, tau_unit the N m of a unit
+  normalised torque), so T = J / (K_P tau_unit) (`matched_horizon_s`) hands the demanded torque through.
+- attitude: q_sp = q (x) exp(omega T + alpha T^2 / 2): the attitude the same constant angular acceleration
+  reaches after T (body rotation vector), or the controller's own attitude demand when it has one; the attitude
+  loop's P gain K_att then asks for about K_att (omega T + alpha T^2 / 2), so T = 1 / K_att keeps the rate.
 Thrust: newtons -> t in [0, 1] through the target's thrust curve and hover calibration (ThrustCurve), clipped
-with a flag. Frames: the controller's torque is FLU (the paper's z-up body), the wire's FRD.
+with a flag. Frames: the controller's torque is FLU (the paper's z-up body), the wire's FRD. The measured choice
+of kind and T per target: docs/real_autopilot.md.
 """
 from __future__ import annotations
 
@@ -54,10 +55,22 @@ def angular_acceleration(omega_frd_rad_s, torque_frd_nm, inertia_diag_kg_m2) -> 
     return ((tx - (jz - jy) * q * r) / jx, (ty - (jx - jz) * r * p) / jy, (tz - (jy - jx) * p * q) / jz)
 
 
-def rates_from_torque(omega_frd_rad_s, torque_frd_nm, inertia_diag_kg_m2, horizon_s: float) -> tuple:
-    """omega_sp = omega + T J^-1 (tau - omega x J omega) (FRD in, FRD out, rad/s; T = horizon_s)."""
+def _per_axis(horizon_s) -> tuple:
+    """T as (roll, pitch, yaw) seconds: one number for all three axes, or three."""
+    return (float(horizon_s),) * 3 if isinstance(horizon_s, (int, float)) else tuple(float(t) for t in horizon_s)
+
+
+def matched_horizon_s(inertia_kg_m2: float, rate_p: float, torque_per_unit_nm: float) -> float:
+    """T = J / (K_P tau_unit) (s): the horizon at which a rate PID of normalised P gain K_P, whose unit output is
+    tau_unit N m, answers omega_sp - omega with the demanded torque."""
+    return inertia_kg_m2 / (rate_p * torque_per_unit_nm)
+
+
+def rates_from_torque(omega_frd_rad_s, torque_frd_nm, inertia_diag_kg_m2, horizon_s) -> tuple:
+    """omega_sp = omega + T J^-1 (tau - omega x J omega) (FRD in, FRD out, rad/s; T = horizon_s, one number or
+    one per body axis)."""
     alpha = angular_acceleration(omega_frd_rad_s, torque_frd_nm, inertia_diag_kg_m2)
-    return tuple(w + horizon_s * a for w, a in zip(omega_frd_rad_s, alpha))
+    return tuple(w + t * a for w, a, t in zip(omega_frd_rad_s, alpha, _per_axis(horizon_s)))
 
 
 def _qmul(a, b):
@@ -76,12 +89,13 @@ def quaternion_exp(rotation_vector) -> tuple:
     return (math.cos(0.5 * angle), s * rotation_vector[0], s * rotation_vector[1], s * rotation_vector[2])
 
 
-def attitude_from_torque(q_wxyz, omega_frd_rad_s, torque_frd_nm, inertia_diag_kg_m2, horizon_s: float) -> tuple:
+def attitude_from_torque(q_wxyz, omega_frd_rad_s, torque_frd_nm, inertia_diag_kg_m2, horizon_s) -> tuple:
     """q_sp = q (x) exp(omega T + alpha T^2 / 2), alpha as in rates_from_torque: the attitude (body FRD -> NED,
-    unit) reached after T = horizon_s at a constant angular acceleration (body rotation vector, first order)."""
+    unit) reached after T = horizon_s (one number or one per body axis) at a constant angular acceleration
+    (body rotation vector, first order)."""
     alpha = angular_acceleration(omega_frd_rad_s, torque_frd_nm, inertia_diag_kg_m2)
-    t = horizon_s
-    dq = quaternion_exp(tuple(w * t + 0.5 * a * t * t for w, a in zip(omega_frd_rad_s, alpha)))
+    dq = quaternion_exp(tuple(w * t + 0.5 * a * t * t for w, a, t in zip(omega_frd_rad_s, alpha,
+                                                                           _per_axis(horizon_s))))
     out = _qmul(q_wxyz, dq)
     n = math.sqrt(sum(x * x for x in out))
     out = tuple(x / n for x in out)
@@ -161,18 +175,18 @@ class SetpointPath:
 
     def __init__(self, setpoint: SetpointConfig, inertia_diag_kg_m2, weight_n: float):
         self.kind = setpoint.kind
-        self.horizon_s = setpoint.horizon_s
+        self.horizon_s = _per_axis(setpoint.horizon_s)
         self.inertia = tuple(float(x) for x in inertia_diag_kg_m2)
         self.curve = ThrustCurve.calibrated(setpoint.thrust_curve, weight_n)
         self.angle_boost = setpoint.thrust_curve.angle_boost
 
     @classmethod
-    def for_target(cls, target: Target, kind: str | None = None, horizon_s: float | None = None) -> "SetpointPath":
-        """The path of a loaded target (kind / horizon_s replace the config's when given)."""
+    def for_target(cls, target: Target, kind: str | None = None, horizon_s=None) -> "SetpointPath":
+        """The path of a loaded target (kind / horizon_s, one number or three, replace the config's when given)."""
         v = target.vehicle
         sp = target.config.setpoint
         if kind is not None or horizon_s is not None:
-            sp = replace(sp, kind=kind or sp.kind, horizon_s=horizon_s or sp.horizon_s)
+            sp = replace(sp, kind=kind or sp.kind, horizon_s=sp.horizon_s if horizon_s is None else horizon_s)
         j = v.inertia_kg_m2
         return cls(sp, (j.x, j.y, j.z), v.mass_kg * v.gravity_m_s2)
 
@@ -194,5 +208,6 @@ class SetpointPath:
 
 
 __all__ = ["AutopilotSetpoint", "SetpointPath", "ThrustCurve", "TYPE_MASK_ATTITUDE", "TYPE_MASK_RATES",
-           "angular_acceleration", "attitude_from_torque", "cos_tilt", "normalised_thrust", "quaternion_exp",
+           "angular_acceleration", "attitude_from_torque", "cos_tilt", "matched_horizon_s", "normalised_thrust",
+           "quaternion_exp",
            "rates_from_torque"]

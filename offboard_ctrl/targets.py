@@ -14,8 +14,8 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 from vehicle_interface.vehicle import VehicleParams, load_vehicle, packaged_vehicle_path
-from vehicle_interface.yamlconfig import (ConfigError, Length, NonNegative, Positive, Range, RateOrOffHz, build,
-                                         load_yaml, resolve_named_file)
+from vehicle_interface.yamlconfig import (ConfigError, Length, NonNegative, Positive, PositiveVec3, Range, RateOrOffHz,
+                                         build, load_yaml, resolve_named_file)
 
 Fraction = Annotated[float, Range(ge=0, le=1)]
 Expo = Annotated[float, Range(ge=0, le=1, why="0 linear, 1 quadratic")]
@@ -53,10 +53,10 @@ class ThrustCurveConfig:
 @dataclass(frozen=True)
 class SetpointConfig:
     """kind: rates (body rates + thrust, SET_ATTITUDE_TARGET type_mask 128) or attitude (q + thrust, type_mask 7).
-    horizon_s: T of omega_sp = omega + T J^-1 (tau - omega x J omega) (rates) and of the attitude reached in T
-    (attitude); see setpoint_path."""
+    horizon_s: T per body axis (roll, pitch, yaw) of omega_sp = omega + T J^-1 (tau - omega x J omega) (rates)
+    and of the attitude reached in T (attitude); see setpoint_path."""
     kind: Literal["rates", "attitude"]
-    horizon_s: Positive
+    horizon_s: PositiveVec3
     thrust_curve: ThrustCurveConfig
 
 

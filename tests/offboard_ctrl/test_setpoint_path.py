@@ -6,7 +6,8 @@ import pytest
 
 from offboard_ctrl.measurement import Measurement
 from offboard_ctrl.setpoint_path import (TYPE_MASK_ATTITUDE, TYPE_MASK_RATES, SetpointPath, ThrustCurve,
-                                         attitude_from_torque, cos_tilt, normalised_thrust, rates_from_torque)
+                                         attitude_from_torque, cos_tilt, matched_horizon_s, normalised_thrust,
+                                         rates_from_torque)
 from offboard_ctrl.targets import ThrustCurveConfig, load_target
 from sitl_plant.rigid_body import RigidBody
 from vehicle_interface.frames import flip_quaternion, frd_from_flu, quaternion_from_euler
@@ -58,6 +59,9 @@ def test_rates_from_torque_error_is_second_order_in_t():
 def test_rates_without_rotation_are_exact_and_linear_in_the_torque():
     j = (0.025, 0.025, 0.03)
     assert rates_from_torque((0, 0, 0), (0.5, -0.25, 0.03), j, 0.1) == pytest.approx((2.0, -1.0, 0.1), abs=1e-12)
+    # one horizon per axis
+    assert rates_from_torque((0, 0, 0), (0.5, -0.25, 0.03), j, (0.1, 0.2, 0.4)) == pytest.approx((2.0, -2.0, 0.4),
+                                                                                                 abs=1e-12)
     # a body spinning about a principal axis needs no torque to keep spinning
     assert rates_from_torque((0, 0, 3.0), (0, 0, 0), j, 0.1) == (0.0, 0.0, 3.0)
 
@@ -138,6 +142,15 @@ def _meas(q=(1.0, 0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0)):
     return Measurement(1000, (0.0, 0.0, -5.0), (0.0, 0.0, 0.0), q, omega, (0.0, 0.0, -9.81))
 
 
+def test_the_matched_horizon_hands_the_torque_through_a_rate_p_loop():
+    # a P loop of gain K_P (normalised per rad/s) and unit torque tau_unit answers omega_sp - omega = T alpha with
+    # K_P tau_unit T alpha = J alpha: the demanded torque
+    j, kp, unit, tau = 0.025, 0.15, 2.83, 0.4
+    t = matched_horizon_s(j, kp, unit)
+    omega_sp = rates_from_torque((0.0, 0.0, 0.0), (tau, 0.0, 0.0), (j, j, 0.03), t)
+    assert kp * unit * omega_sp[0] == pytest.approx(tau, rel=1e-12) and t == pytest.approx(0.0589, abs=1e-4)
+
+
 def test_convert_rates_px4():
     target = load_target("px4_sih")
     path = SetpointPath.for_target(target, kind="rates", horizon_s=0.1)
@@ -155,7 +168,7 @@ def test_convert_attitude_uses_the_controllers_demand_when_given():
     assert sp.type_mask == TYPE_MASK_ATTITUDE == 7 and sp.q_wxyz == q_demand
     sp = path.convert(_meas(), 9.80665, (0.1, 0.0, 0.0))
     roll = 2.0 * math.atan2(sp.q_wxyz[1], sp.q_wxyz[0])
-    assert roll == pytest.approx(0.5 * 0.1 / 0.025 * path.horizon_s ** 2, rel=1e-9)
+    assert roll == pytest.approx(0.5 * 0.1 / 0.025 * path.horizon_s[0] ** 2, rel=1e-9)
 
 
 def test_ardupilot_angle_boost_is_compensated():

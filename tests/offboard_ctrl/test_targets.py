@@ -1,8 +1,11 @@
 """Target configs (offboard_ctrl.targets): the packaged ones load with the firmware's numbers, and every key
 missing or unknown is one clear error naming the key and the file."""
+import math
+
 import pytest
 import yaml
 
+from offboard_ctrl.setpoint_path import matched_horizon_s
 from offboard_ctrl.targets import TARGET_NAMES, load_target, packaged_target_path
 from vehicle_interface.yamlconfig import ConfigError
 
@@ -38,6 +41,24 @@ def test_ardupilot_json_flies_the_plants_vehicle_with_arducopters_motor_defaults
     c = t.config.setpoint.thrust_curve
     assert t.config.autopilot == "ardupilot" and t.vehicle.name == "paper-quadrotor" and t.vehicle.rotors
     assert (c.firmware_expo, c.spin_min_01, c.spin_max_01, c.angle_boost) == (0.65, 0.15, 0.95, True)
+
+
+def test_the_shipped_horizons_are_the_matched_rule_of_their_firmware():
+    # T = J / (K_P tau_unit) (docs/real_autopilot.md). PX4 SIH: MC_ROLLRATE_P 0.15, MC_YAWRATE_P 0.2, a unit roll
+    # torque 4 / sqrt(2) SIH_L_ROLL SIH_T_MAX, a unit yaw torque 4 SIH_Q_MAX
+    px4 = load_target("px4_sih")
+    j = px4.vehicle.inertia_kg_m2
+    assert px4.config.setpoint.horizon_s == pytest.approx(
+        (matched_horizon_s(j.x, 0.15, 4 / math.sqrt(2) * 0.2 * 5.0), matched_horizon_s(j.y, 0.15, 4 / math.sqrt(2) * 0.2 * 5.0),
+         matched_horizon_s(j.z, 0.2, 4 * 0.1)), abs=1e-3)
+    # ArduCopter: ATC_RAT_RLL_P 0.135, ATC_RAT_YAW_P 0.3 (copter.parm), quad X factors 0.5 of each rotor's thrust
+    ap = load_target("ardupilot_json")
+    j, r = ap.vehicle.inertia_kg_m2, ap.vehicle.rotors
+    roll_unit = 4 * 0.5 * r.max_rotor_thrust_n * r.arm_length_m / math.sqrt(2)
+    yaw_unit = 4 * 0.5 * r.max_rotor_thrust_n * r.torque_to_thrust_m
+    assert ap.config.setpoint.horizon_s == pytest.approx(
+        (matched_horizon_s(j.x, 0.135, roll_unit), matched_horizon_s(j.y, 0.135, roll_unit),
+         matched_horizon_s(j.z, 0.3, yaw_unit)), abs=1e-3)
 
 
 def test_a_target_file_elsewhere_names_its_vehicle_relative_to_itself(tmp_path):

@@ -6,7 +6,11 @@ autopilot: ardupilot
 vehicle: default                    # the plant's own vehicle (vehicle_interface/data/vehicle.yaml, rigid_body rotors)
 setpoint:
   kind: rates                       # rates | attitude: see docs/real_autopilot.md for the measured difference
-  horizon_s: 0.08                   # T: about J / (ATC_RAT_RLL_P x the roll torque scale) = 0.005796 / (0.135 x 0.5)
+  horizon_s: [0.041, 0.041, 0.233]   # T per axis (roll, pitch, yaw) = J / (K_P tau_unit), setpoint_path.matched_horizon_s:
+                                    # ATC_RAT_RLL_P 0.135, ATC_RAT_YAW_P 0.3 (copter.parm); AP_MotorsMatrix's quad X
+                                    # factors are +-0.5 of each rotor's thrust, so a unit roll torque is 4 x 0.5 x
+                                    # 3.67875 N x 0.1414 m = 1.04 N m, a unit yaw torque 4 x 0.5 x 3.67875 N x 0.02 m
+                                    # = 0.147 N m (the plant's rotors): 0.005796 / (0.135 x 1.04), 0.010296 / (0.3 x 0.147)
   thrust_curve:
     # GUID_OPTIONS bit 3: the thrust goes to AP_Motors as throttle, which linearises it with MOT_THST_EXPO onto
     # MOT_SPIN_MIN..MAX (AP_MotorsMulticopter::thrust_to_actuator; battery scaling at nominal voltage);

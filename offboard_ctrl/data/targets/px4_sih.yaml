@@ -5,7 +5,11 @@ autopilot: px4
 vehicle: px4_sih_vehicle.yaml       # relative to this file
 setpoint:
   kind: rates                       # rates | attitude: see docs/real_autopilot.md for the measured difference
-  horizon_s: 0.08                   # T: about J / (MC_ROLLRATE_P x the roll torque scale) = 0.025 / (0.15 x 2)
+  horizon_s: [0.059, 0.059, 0.375]   # T per axis (roll, pitch, yaw) = J / (K_P tau_unit), setpoint_path.matched_horizon_s:
+                                    # MC_ROLLRATE_P 0.15, MC_YAWRATE_P 0.2; PX4's allocator scales a unit roll torque
+                                    # to motor outputs +-1/sqrt(2) (ControlAllocationPseudoInverse), 4 x 0.707 x
+                                    # SIH_L_ROLL SIH_T_MAX = 2.83 N m, a unit yaw torque to +-1, 4 SIH_Q_MAX = 0.4 N m:
+                                    # 0.025 / (0.15 x 2.83) and 0.03 / (0.2 x 0.4)
   thrust_curve:
     # PX4 takes the collective thrust as linear in force; THR_MDL_FAC 0 (default, unset for SIH) maps it to the
     # motor output unchanged, and SIH's rotors are linear in that output: the chain is linear.
