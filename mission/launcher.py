@@ -636,6 +636,15 @@ def cmd_fly(args) -> int:
             progress(f"fly: wind from {args.plant_config}: turbulence "
                      f"{load_plant_config(args.plant_config).wind.turbulence} (no --wind given; the packaged "
                      "flight uses --wind light)")
+        native_only = [flag for flag, given in (("--clock", args.clock != "lockstep"),
+                                                ("--lockstep-wait", args.lockstep_wait != "auto"),
+                                                ("--tlog-frames", args.tlog_frames),
+                                                ("--no-signing", args.no_signing)) if given]
+        if args.autopilot and native_only:
+            raise LaunchUsageError(f"{', '.join(native_only)}: for the native plant only (an autopilot's SITL "
+                                   f"runs in real time, over its own unsigned link)")
+        if not args.autopilot and (args.target or args.autopilot_binary):
+            raise LaunchUsageError("--target and --autopilot-binary need --autopilot ardupilot|px4")
         if args.autopilot:
             from .autopilot_flight import fly_autopilot
             res = fly_autopilot(args.mission, args.autopilot, args.autopilot_binary, args.controller, wind,

@@ -131,3 +131,14 @@ def test_fly_with_a_missing_autopilot_binary_is_one_line_and_exit_2(tmp_path, ca
                  str(tmp_path / "no-px4"), "--log-dir", str(tmp_path / "run")])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "--autopilot-binary" in err[0] and "no such file" in err[0]
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--autopilot", "px4", "--clock", "realtime"], "--clock: for the native plant only"),
+    (["--autopilot", "ardupilot", "--no-signing", "--tlog-frames"], "--tlog-frames, --no-signing: for the native"),
+    (["--target", "px4_sih"], "--target and --autopilot-binary need --autopilot"),
+])
+def test_fly_flags_of_the_other_kind_of_flight_are_one_line_and_exit_2(argv, says, tmp_path, capsys):
+    code = main(["fly", "square", "--controller", "SF", "--log-dir", str(tmp_path / "run"), *argv])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and says in err[0], err
