@@ -11,6 +11,7 @@ before it has a position).
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -20,6 +21,7 @@ import pytest
 
 from mission.autopilot_flight import fly_autopilot
 from mission.logs import read_controller, read_groundtruth
+from mission.metrics import mission_frame_log
 from vehicle_interface.mission_files import resolve_mission
 
 pytestmark = pytest.mark.e2e
@@ -76,27 +78,30 @@ def _check_handshake(res, offboard, hold, land):
     for needle in ("HEARTBEAT", "telemetry", "parameters", "armable", "arm", "take off", f"switch to {offboard}",
                    f"switch to {hold}", f"switch to {land}", "landing", "disarm"):
         assert needle in names, f"no step {needle!r} in {names}"
-    modes = _modes(report)
-    seen = [m for _, _, m in modes]
-    # the firmware's own reports, in order: the offboard mode after the switch, then the hold, then the land mode
-    assert offboard in seen and hold in seen and land in seen, modes
-    assert seen.index(offboard) < seen.index(hold) < seen.index(land), modes
-    phase_of = {m: p for p, _, m in modes}
-    assert phase_of[offboard] == "pre-mission" and phase_of[hold] == phase_of[land] == "hand-back", modes
+    _modes_in_order(report, offboard, hold, land)
     summary = res["controller_summary"]
-    assert summary["exit_code"] == 0 and summary["link"]["mode"] == land, summary.get("exit_reason")
+    assert summary["exit_code"] == 0, summary.get("exit_reason")
 
 
-def _mission_log(run, plan, source):
-    """The scored log in the mission's time and frame (mission.metrics.mission_frame_log's inputs)."""
-    from mission.metrics import mission_frame_log
-    import json
+def _modes_in_order(report, offboard, hold, land):
+    """The firmware's own HEARTBEAT modes as the steps ended: the offboard mode at the switch (the last
+    pre-mission step), then in the hand-back the hold mode, then the land mode, still in it when it landed."""
+    modes = _modes(report)
+    pre = [m for p, _, m in modes if p == "pre-mission"]
+    back = [(s, m) for p, s, m in modes if p == "hand-back"]
+    assert pre[-1] == offboard, modes
+    assert [m for _, m in back] == [hold, land, land], modes
+    assert back[-1][0] == "wait for the landing", modes
+    assert [r["step"] for r in report][-1] == "wait for the disarm" and report[-1]["result"] == "ok"
+
+
+def _mission_log(run, plan, groundtruth=None):
+    """The scored log in the mission's time and frame: the controller's (already in it), or `groundtruth` moved
+    by the controller's summary's mission_frame."""
+    if groundtruth is None:
+        return mission_frame_log(read_controller(run / "controller"), 0.0, (0.0, 0.0, 0.0), plan.duration_s)
     frame = json.loads((run / "controller" / "summary.json").read_text())["mission_frame"]
-    if source == "controller":
-        log = read_controller(run / "controller")
-        return mission_frame_log(log, 0.0, (0.0, 0.0, 0.0), plan.duration_s)
-    log = read_groundtruth(run / "plant" / "groundtruth.csv.gz")
-    return mission_frame_log(log, frame["start_time_s"], frame["shift_ned_m"], plan.duration_s)
+    return mission_frame_log(groundtruth, frame["start_time_s"], frame["shift_ned_m"], plan.duration_s)
 
 
 def _error_m(log, t0, t1, target_ned):
@@ -117,7 +122,7 @@ def test_px4_offboard_hover_and_a_square_leg_then_hand_back_land_disarm(px4_leg)
     _check_handshake(res, "OFFBOARD", "AUTO.LOITER", "AUTO.LAND")
     assert "LOCAL_POSITION_NED" in res["scored_from"]
     plan = resolve_mission(str(run / "mission.yaml"))
-    log = _mission_log(run, plan, "controller")
+    log = _mission_log(run, plan)
     assert _error_m(log, 1.0, 4.0, (0.0, 0.0, -5.0)) < HOVER_TOLERANCE_M
     assert _error_m(log, plan.duration_s - 2.0, plan.duration_s, (-3.0, 0.0, -5.0)) < LEG_TOLERANCE_M
     assert all(math.isfinite(v) for v in res["iae"].values())
@@ -129,10 +134,7 @@ def test_px4_handshake_modes_and_hand_back_on_the_real_firmware(px4_leg):
     res, run = px4_leg
     report = res["handshake"]
     assert [r for r in report if r["result"] != "ok"] == []
-    modes = [m for _, _, m in _modes(report)]
-    assert "OFFBOARD" in modes and modes.index("OFFBOARD") < modes.index("AUTO.LOITER") < modes.index("AUTO.LAND")
-    assert [r["step"] for r in report][-2:] == ["wait for the landing", "wait for the disarm"]
-    assert res["controller_summary"]["link"]["mode"] == "AUTO.LAND"
+    _modes_in_order(report, "OFFBOARD", "AUTO.LOITER", "AUTO.LAND")
 
 
 def test_px4_flight_leaves_no_process_and_no_temporary_run_folder(px4_leg):
@@ -151,14 +153,15 @@ def test_ardupilot_guided_nogps_whole_square_on_the_plant(ardupilot_square):
     _check_handshake(res, "GUIDED_NOGPS", "LOITER", "LAND")
     assert res["scored_from"] == "the plant's ground truth"
     plan = resolve_mission("square")
-    log = _mission_log(run, plan, "groundtruth")
-    assert _error_m(log, 1.0, 5.0, (0.0, 0.0, -5.0)) < HOVER_TOLERANCE_M       # the first corner's hover
+    gt = read_groundtruth(run / "plant" / "groundtruth.csv.gz")
+    log = _mission_log(run, plan, gt)
+    # the first corner's hover, once the 1.4 m start step has settled ((s + 2)^4: 6 cm left of it at 4 s)
+    assert _error_m(log, 4.0, 5.0, (0.0, 0.0, -5.0)) < HOVER_TOLERANCE_M
     # the no-wind floor of the square (README: 13.979 / 12.822, the reference's own steps) bounds it below; a
     # missed corner costs at least 3 m x 8 s = 24 more, so 1.5 x the floor tells a flown square from a missed leg
     floor = {"x": 13.979, "y": 12.822}
     for axis, f in floor.items():
         assert f - 0.05 < res["iae"][axis] < 1.5 * f, res["iae"]
-    gt = read_groundtruth(run / "plant" / "groundtruth.csv.gz")
     assert -gt["pos_d_m"][-1] < 0.2 and res["plant_summary"]["landed_at_exit"], "not landed at the end"
 
 
