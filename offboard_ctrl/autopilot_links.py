@@ -242,6 +242,14 @@ class AutopilotLink:
             self._stop(EXIT_DEAD_PEER, f"autopilot link lost: no HEARTBEAT for {self.heartbeat_loss_s:g} s; "
                                        "stopped commanding (its own offboard-loss failsafe takes over)")
 
+    def missing_parts(self) -> str:
+        """'' when every part of a measurement has arrived, else which have not (for the handshake's report)."""
+        parts = (("ATTITUDE_QUATERNION" if self.source == "local_position" else "ODOMETRY", self._att),
+                 ("LOCAL_POSITION_NED" if self.source == "local_position" else "ODOMETRY", self._pos),
+                 ("an IMU message", self._imu))
+        missing = sorted({name for name, got in parts if got is None})
+        return f"none yet of {', '.join(missing)}" if missing else ""
+
     def telemetry_hz(self) -> float | None:
         """Complete measurements per second over the last RATE_WINDOW_S (None before the first)."""
         if not self._rate_times:

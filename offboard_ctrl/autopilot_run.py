@@ -31,7 +31,8 @@ def observe(link: AutopilotLink, now: float) -> Observation:
     newest = link.newest
     return Observation(now, link.heartbeat_seen, link.mode, link.vehicle_armed, link.landed_state,
                        newest.pos_ned_m if newest is not None else None,
-                       newest.vel_ned_m_s if newest is not None else None, link.telemetry_hz())
+                       newest.vel_ned_m_s if newest is not None else None, link.telemetry_hz(),
+                       link.missing_parts())
 
 
 class Runner:

@@ -66,6 +66,7 @@ class Observation:
     pos_ned_m: tuple | None = None          # newest measured position, the autopilot's local NED
     vel_ned_m_s: tuple | None = None        # and velocity
     telemetry_hz: float | None = None       # complete measurements per second, measured over the last second
+    telemetry_missing: str = ""             # which parts of a measurement never arrived ('' none)
 
 
 # -- outputs --------------------------------------------------------------------------------------------------------
@@ -112,7 +113,10 @@ class AutopilotProfile:
 
 PX4 = AutopilotProfile("px4", "OFFBOARD", "AUTO.LOITER", "AUTO.LOITER", "AUTO.LAND", (("COM_RC_IN_MODE", 4.0),),
                        "MIS_TAKEOFF_ALT", True, True)
-ARDUPILOT = AutopilotProfile("ardupilot", "GUIDED_NOGPS", "GUIDED", "LOITER", "LAND", (("GUID_OPTIONS", 8.0),),
+# ArduCopter's hold is BRAKE, not LOITER: LOITER flies the pilot's throttle stick, and without RC (SITL, a
+# companion-only vehicle) that is low: measured on ArduCopter SITL, LOITER after GUIDED_NOGPS descended and hit the
+# ground at 2.5 m/s; BRAKE holds position and altitude without the sticks.
+ARDUPILOT = AutopilotProfile("ardupilot", "GUIDED_NOGPS", "GUIDED", "BRAKE", "LAND", (("GUID_OPTIONS", 8.0),),
                              None, False, False)
 PROFILES = {"px4": PX4, "ardupilot": ARDUPILOT}
 
@@ -225,7 +229,8 @@ class RequestTelemetry(Step):
         hz = obs.telemetry_hz
         acks = [f"{MESSAGE_NAMES.get(m, m)} {self.rates[m]:g} Hz {a}" for m, a in zip(self.rates, self.acks)]
         self.detail = (f"ACKs {', '.join(acks) or 'none'}; measured "
-                       f"{'no' if hz is None else f'{hz:.0f} Hz of'} complete telemetry (need >= {self.min_hz:.0f})")
+                       f"{'no' if hz is None else f'{hz:.0f} Hz of'} complete telemetry (need >= {self.min_hz:.0f})"
+                       + (f": {obs.telemetry_missing}" if obs.telemetry_missing else ""))
         settled = obs.now_s - self._began >= 1.0        # the rate is measured over a second after the request
         if settled and len(self.acks) >= len(self.rates) and hz is not None and hz >= self.min_hz:
             self.result = "ok"

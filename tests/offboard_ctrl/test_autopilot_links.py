@@ -95,7 +95,7 @@ class Flight:
 
 
 @pytest.mark.parametrize("dialect, offboard, hold, land", [("px4", "OFFBOARD", "AUTO.LOITER", "AUTO.LAND"),
-                                                           ("ardupilot", "GUIDED_NOGPS", "LOITER", "LAND")])
+                                                           ("ardupilot", "GUIDED_NOGPS", "BRAKE", "LAND")])
 def test_handshake_mission_and_hand_back_each_step_checked(tmp_path, dialect, offboard, hold, land):
     f = Flight(dialect, tmp_path)
     assert f.run() == 0, f.text
@@ -276,6 +276,7 @@ def test_a_measurement_needs_every_part_and_a_newer_stamp(bare_link):
     att = _frame(100)[2]
     link.on_datagram(_packet(att), "ap")
     assert link.poll(0.0) == []                             # no position, no IMU yet
+    assert link.missing_parts() == "none yet of LOCAL_POSITION_NED, an IMU message"
     for m in _frame(100):
         link.on_datagram(_packet(m), "ap")
     assert len(link.poll(0.0)) == 1

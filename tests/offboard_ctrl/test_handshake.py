@@ -119,7 +119,7 @@ def test_the_sequences_per_firmware():
     assert not any("stream" in t for t in ardu)            # a setpoint in GUIDED would take it off its position hold
     params = next(st for st in hs.pre_mission_steps(PX4, s) if isinstance(st, hs.SetParams)).todo
     assert params == [("COM_RC_IN_MODE", 4.0), ("MIS_TAKEOFF_ALT", 5.0)]
-    assert [st.title for st in hs.hand_back_steps(ARDUPILOT, s)] == ["switch to LOITER", "hold for 2 s",
+    assert [st.title for st in hs.hand_back_steps(ARDUPILOT, s)] == ["switch to BRAKE", "hold for 2 s",
                                                                      "switch to LAND", "wait for the landing",
                                                                      "wait for the disarm"]
 
