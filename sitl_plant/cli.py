@@ -172,8 +172,8 @@ def main(argv=None) -> int:
 # The vehicle process
 # ---------------------------------------------------------------------------------------------------------------
 
-def build_config(args) -> tuple:
-    """(PlantConfig with the flags applied, VehicleParams); ConfigError / UsageError on bad input."""
+def physics_flags_applied(args):
+    """The PlantConfig of --config (or the packaged one) with --seed, --wind and --coupling applied."""
     cfg = load_plant_config(args.config) if args.config else load_plant_config()
     if args.seed is not None:
         cfg = replace(cfg, seed=args.seed)
@@ -181,6 +181,12 @@ def build_config(args) -> tuple:
         cfg = cfg.with_wind(args.wind)
     if args.coupling is not None:
         cfg = replace(cfg, coupling=args.coupling)
+    return cfg
+
+
+def build_config(args) -> tuple:
+    """(PlantConfig with the flags applied, VehicleParams); ConfigError / UsageError on bad input."""
+    cfg = physics_flags_applied(args)
     clock = cfg.clock
     if args.clock is not None:
         clock = replace(clock, mode=args.clock)
@@ -295,21 +301,10 @@ def build_physics_config(args) -> tuple:
     if given:
         raise UsageError(f"--physics-for {args.physics_for}: {', '.join(given)} apply to the MAVLink vehicle only "
                          f"(ArduPilot speaks MAVLink and sets the clock)")
-    cfg = load_plant_config(args.config) if args.config else load_plant_config()
-    if args.seed is not None:
-        cfg = replace(cfg, seed=args.seed)
-    if args.wind is not None:
-        cfg = cfg.with_wind(args.wind)
-    if args.coupling is not None:
-        cfg = replace(cfg, coupling=args.coupling)
-    jcfg = cfg.ardupilot_json
-    if args.listen_port is not None:
-        jcfg = replace(jcfg, listen_port=args.listen_port)
-    if args.listen_host is not None:
-        jcfg = replace(jcfg, listen_host=args.listen_host)
-    if args.give_up_after_wall_s is not None:
-        jcfg = replace(jcfg, give_up_after_wall_s=args.give_up_after_wall_s)
-    cfg = replace(cfg, ardupilot_json=jcfg)
+    cfg = physics_flags_applied(args)
+    given = {key: getattr(args, key) for key in ("listen_port", "listen_host", "give_up_after_wall_s")}
+    cfg = replace(cfg, ardupilot_json=replace(cfg.ardupilot_json,
+                                              **{k: v for k, v in given.items() if v is not None}))
     try:
         replace(cfg, fidelity="rigid_body").validate()
     except ValueError as exc:
