@@ -3,7 +3,6 @@ ArduPilot's JSON interface): GUIDED, arm, NAV_TAKEOFF to 5 m, hold, LAND, disarm
 (what a flight is scored from) climbs to 5 m and holds it. Firmware: tests/e2e/firmware.py."""
 from __future__ import annotations
 
-import gzip
 import json
 import socket
 import subprocess
@@ -16,10 +15,16 @@ import pytest
 from firmware import ArduCopterPorts, arducopter_json_command
 from gcs_clients import MavutilLink, t
 from mavpeer import REPO, stop_process
+from mission.logs import read_groundtruth
 
 pytestmark = pytest.mark.e2e
 
 TAKEOFF_M = 5.0
+# Lockstep: ArduPilot's clock follows the plant's timestamps, so --speedup changes how fast wall time passes, not
+# the flight (the same ~85,000 frames of 1/1200 s). Measured on the loaded 2-core host (load 10): speedup 1 /
+# 2 / 3 -> 1,094 / 1,710 / 2,343 frames/s, this test 85 / 60 / 54 s; where the plant cannot keep up, ArduPilot
+# just runs slower than asked.
+SPEEDUP = 3.0
 HOLD_S = 3.0            # checked in the ground truth from 1 s after reaching 5 m; the script holds 1 s longer
 
 
@@ -83,13 +88,6 @@ def fly(url: str) -> dict:
         link.close()
 
 
-def read_groundtruth(path) -> dict:
-    with gzip.open(path, "rt") as f:
-        names = f.readline().strip().split(",")
-        data = np.loadtxt(f, delimiter=",")
-    return {n: data[:, i] for i, n in enumerate(names)}
-
-
 def test_arducopter_takes_off_to_5_m_on_the_plant_and_lands(ardupilot_sitl, tmp_path):
     ports = ArduCopterPorts.free()
     plant_log = tmp_path / "plant"
@@ -102,7 +100,7 @@ def test_arducopter_takes_off_to_5_m_on_the_plant_and_lands(ardupilot_sitl, tmp_
     try:
         wait_bound(ports.physics, plant)
         with open(run_dir / "arducopter.out", "w") as out:
-            ap = subprocess.Popen(arducopter_json_command(ardupilot_sitl, ports), cwd=run_dir, stdout=out,
+            ap = subprocess.Popen(arducopter_json_command(ardupilot_sitl, ports, speedup=SPEEDUP), cwd=run_dir, stdout=out,
                                   stderr=subprocess.STDOUT)
         seen = fly(ports.mavlink_url)
     finally:
@@ -113,7 +111,7 @@ def test_arducopter_takes_off_to_5_m_on_the_plant_and_lands(ardupilot_sitl, tmp_
         _, err = stop_process(plant, timeout=10.0)
     assert plant.returncode == 0, err
     summary = json.loads((plant_log / "summary.json").read_text())
-    gt = read_groundtruth(plant_log / "groundtruth.csv.gz")
+    gt = read_groundtruth(plant_log)
     alt = -gt["pos_d_m"]
     time_s = gt["time_s"]
 
