@@ -101,16 +101,25 @@ def fly(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: ControllerConf
         if record_lyapunov:
             for ch, m in ctrl.monitor().items():
                 lyap[ch].append(m["v"])
-        plant.step_frame()
-        reason = crash_reason(plant.state, plant.touchdowns, limits.box, limits.max_tilt_deg)
-        if reason is not None:
-            crash = (plant.time_s, reason)
+        crash = step_frame_checked(plant, limits)
+        if crash is not None:
             break
-    rows.append(groundtruth_row(plant))
-    arr = np.array(rows)
-    log = {name: arr[:, i] for i, name in enumerate(COLUMNS)}
+    log = groundtruth_log(rows, plant)
     return Flight(log, {ch: np.array(v) for ch, v in errors.items()}, {ch: np.array(v) for ch, v in theta.items()},
                   held, guarded, {ch: np.array(v) for ch, v in lyap.items()}, crash)
+
+
+def step_frame_checked(plant: PlantSim, limits) -> tuple | None:
+    """Step the plant one frame; (t_s, reason) if sitl_plant.crash ends the flight there (limits: plant_cfg.crash)."""
+    plant.step_frame()
+    reason = crash_reason(plant.state, plant.touchdowns, limits.box, limits.max_tilt_deg)
+    return None if reason is None else (plant.time_s, reason)
+
+
+def groundtruth_log(rows: list, plant: PlantSim) -> dict:
+    """The ground-truth columns (sitl_plant.groundtruth.COLUMNS) of the frame rows plus the plant's final row."""
+    arr = np.array(rows + [groundtruth_row(plant)])
+    return {name: arr[:, i] for i, name in enumerate(COLUMNS)}
 
 
 def train_centres(plant_cfg, vehicle, ctrl_cfg, ctrl_vehicle, plan, seed) -> RbfCentres:

@@ -17,8 +17,7 @@ from offboard_ctrl.selection import make_controller
 from offboard_ctrl.setpoint_path import TYPE_MASK_RATES, SetpointPath, matched_horizon_s
 from offboard_ctrl.targets import SetpointConfig, ThrustCurveConfig
 from sitl_plant.config import PlantConfig
-from sitl_plant.crash import crash_reason
-from sitl_plant.groundtruth import COLUMNS, groundtruth_row
+from sitl_plant.groundtruth import groundtruth_row
 from sitl_plant.inner_loops import AttitudeTarget, InnerLoops, RateTarget, gains_for
 from sitl_plant.plant import PlantSim
 from sitl_plant.telemetry import fields_from_sensors
@@ -26,7 +25,7 @@ from vehicle_interface.frames import flu_from_frd
 from vehicle_interface.vehicle import VehicleParams
 from vehicle_interface.waypoints import MissionPlan
 
-from .inprocess import start_state, wire_measurement
+from .inprocess import groundtruth_log, start_state, step_frame_checked, wire_measurement
 from .metrics import iae_per_axis
 
 
@@ -92,14 +91,10 @@ def fly_through_loops(plant_cfg: PlantConfig, vehicle: VehicleParams, ctrl_cfg: 
         demand_sq += np.square(sp.torque_nm)
         plant.apply_physical((thrust_n, *applied))
         rows.append(groundtruth_row(plant))
-        plant.step_frame()
-        reason = crash_reason(plant.state, plant.touchdowns, plant_cfg.crash.box, plant_cfg.crash.max_tilt_deg)
-        if reason is not None:
-            crash = (plant.time_s, reason)
+        crash = step_frame_checked(plant, plant_cfg.crash)
+        if crash is not None:
             break
-    rows.append(groundtruth_row(plant))
-    arr = np.array(rows)
-    log = {name: arr[:, i] for i, name in enumerate(COLUMNS)}
+    log = groundtruth_log(rows, plant)
     iae = iae_per_axis(log, plan) if crash is None else {a: math.nan for a in ("x", "y", "z", "psi")}
     rel = tuple(float(x) for x in np.sqrt(err_sq / np.maximum(demand_sq, 1e-30)))
     return PathFlight(iae, crash, clipped, rate_max, rel)
