@@ -133,8 +133,8 @@ class ThrustCurve:
         """The curve whose hover thrust lifts weight_n (m g, N)."""
         rel = _relative_thrust(config, config.hover_thrust_01)
         if rel <= 0.0:
-            raise ValueError(f"thrust curve: hover_thrust_01 {config.hover_thrust_01:g} gives no thrust (below the "
-                             "motor's actuator range)")
+            raise ValueError(f"thrust_curve.hover_thrust_01: {config.hover_thrust_01:g} gives no thrust (below the "
+                             "motor's actuator range motor_actuator_range_01)")
         return cls(config, weight_n / rel)
 
     def newtons(self, thrust_01: float) -> float:

@@ -130,7 +130,13 @@ def load_target(path_or_name: str | Path) -> Target:
     cfg = build(TargetConfig, load_yaml(path), str(path))
     vehicle_path = resolve_named_file(cfg.vehicle, path, packaged_vehicle_path())
     cfg = replace(cfg, vehicle=str(vehicle_path))
-    return Target(cfg, load_vehicle(vehicle_path), str(path))
+    vehicle = load_vehicle(vehicle_path)
+    from .setpoint_path import ThrustCurve      # imported here: setpoint_path imports this module
+    try:
+        ThrustCurve.calibrated(cfg.setpoint.thrust_curve, vehicle.mass_kg * vehicle.gravity_m_s2)
+    except ValueError as exc:
+        raise ConfigError(f"{path}: setpoint.{exc}") from None
+    return Target(cfg, vehicle, str(path))
 
 
 __all__ = ["EnvelopeLimits", "HandshakeConfig", "SetpointConfig", "TARGET_NAMES", "Target", "TargetConfig",

@@ -113,6 +113,8 @@ def _get(d, keys):
      "setpoint.thrust_curve.hover_thrust_01: must be > 0 and < 1, got 1.2"),
     (lambda d: d["envelope"].update(max_tilt_deg=95), "envelope.max_tilt_deg: must be > 0 and < 90, got 95"),
     (lambda d: d.update(vehicle="nowhere.yaml"), "nowhere.yaml: cannot read"),
+    (lambda d: d["setpoint"]["thrust_curve"].update(hover_thrust_01=0.05, motor_actuator_range_01=[0.3, 1.0]),
+     "setpoint.thrust_curve.hover_thrust_01: 0.05 gives no thrust (below the motor's actuator range"),
 ])
 def test_bad_values_are_one_line_errors(tmp_path, edit, message):
     data = _packaged("ardupilot_json")
