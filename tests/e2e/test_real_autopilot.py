@@ -7,7 +7,7 @@ before it has a position).
   autopilot's takeoff, OFFBOARD, hover, the leg, hand back (AUTO.LOITER, AUTO.LAND), landed, disarmed, with the
   modes PX4's HEARTBEATs reported at each step; scored from PX4's LOCAL_POSITION_NED as the controller logged it.
 - ArduCopter with this plant as its JSON physics (light Dryden wind): the whole square, SF-DOBC, the same
-  sequence in GUIDED / GUIDED_NOGPS / LOITER / LAND, scored from the plant's ground truth.
+  sequence in GUIDED / GUIDED_NOGPS / BRAKE / LAND, scored from the plant's ground truth.
 """
 from __future__ import annotations
 
@@ -150,7 +150,7 @@ def test_px4_flight_leaves_no_process_and_no_temporary_run_folder(px4_leg):
 def test_ardupilot_guided_nogps_whole_square_on_the_plant(ardupilot_square):
     res, run = ardupilot_square
     assert res["status"] == "completed", res["status_text"]
-    _check_handshake(res, "GUIDED_NOGPS", "LOITER", "LAND")
+    _check_handshake(res, "GUIDED_NOGPS", "BRAKE", "LAND")
     assert res["scored_from"] == "the plant's ground truth"
     plan = resolve_mission("square")
     gt = read_groundtruth(run / "plant" / "groundtruth.csv.gz")
