@@ -42,6 +42,7 @@ from vehicle_interface.transport import Transport
 from . import codec as c
 from .handshake import ARDUPILOT, PX4, AutopilotProfile, CommandAck, ParamValue, StatusText
 from .links import _address_text
+from .imu_filter import AccelFilterState
 from .measurement import Measurement
 
 EXIT_DEAD_PEER = 3               # as the loop's own dead-peer exit (offboard_ctrl.process)
@@ -66,9 +67,11 @@ class AutopilotLink:
 
     def __init__(self, transport: Transport, setpoint_path, make_envelope, imu_message: int, source="local_position",
                  system_id: int = 2, component_id: int = c.COMP_ID_ONBOARD_COMPUTER, target_system=None,
-                 target_component=None, vehicle_address=None, link_loss_s: float = 2.0, clock=time.monotonic):
+                 target_component=None, vehicle_address=None, link_loss_s: float = 2.0, clock=time.monotonic,
+                 accel_filter=None):
         """`setpoint_path.convert(meas, thrust_n, torque_flu_nm)` -> AutopilotSetpoint; `make_envelope(centre_ned_m)`
-        -> an envelope whose `check(meas, setpoint)` gives a breach reason or None (offboard_ctrl.envelope)."""
+        -> an envelope whose `check(meas, setpoint)` gives a breach reason or None (offboard_ctrl.envelope);
+        `accel_filter`: an offboard_ctrl.imu_filter.AccelFilter run on every IMU sample (None: f unfiltered)."""
         if source not in SOURCES:
             raise ValueError(f"telemetry source must be one of {', '.join(SOURCES)}, got {source!r}")
         self.transport, self.path, self.make_envelope = transport, setpoint_path, make_envelope
@@ -94,6 +97,9 @@ class AutopilotLink:
         self.envelope = None
         self._events = []
         self._pos = self._att = self._imu = None
+        self.accel_filter = accel_filter
+        self._accel_state = AccelFilterState()
+        self._thrust_n = None                       # the collective thrust last commanded (N)
         self._last_stamp_us = -1
         self._ready = None                          # the newest complete measurement, raw (autopilot frame)
         self.newest = None                          # the newest measurement handed on, raw
@@ -174,10 +180,16 @@ class AutopilotLink:
         self._assemble(m.time_usec)
 
     def _on_highres_imu(self, m) -> None:
-        self._imu = (m.time_usec, (m.xacc, m.yacc, m.zacc))
+        self._take_imu(m.time_usec, (m.xacc, m.yacc, m.zacc))
 
     def _on_scaled_imu(self, m) -> None:
-        self._imu = (m.time_boot_ms * 1000, (m.xacc * MG_TO_M_S2, m.yacc * MG_TO_M_S2, m.zacc * MG_TO_M_S2))
+        self._take_imu(m.time_boot_ms * 1000, (m.xacc * MG_TO_M_S2, m.yacc * MG_TO_M_S2, m.zacc * MG_TO_M_S2))
+
+    def _take_imu(self, stamp_us: int, f_frd) -> None:
+        """Each IMU sample through the accelerometer filter (at the IMU's own rate and time stamps)."""
+        if self.accel_filter is not None:
+            self._accel_state, f_frd = self.accel_filter.step(self._accel_state, f_frd, stamp_us, self._thrust_n)
+        self._imu = (stamp_us, f_frd)
 
     def _assemble(self, stamp_us: int) -> None:
         if stamp_us <= self._last_stamp_us or self._pos is None or self._imu is None:
@@ -307,6 +319,7 @@ class AutopilotLink:
             self._stop(EXIT_ENVELOPE, f"safety envelope: {reason}; handing the vehicle back to the autopilot")
             return (math.nan,) * 4
         self._send_attitude_target(sp, raw.time_usec)
+        self._thrust_n = thrust_n
         return (*sp.body_rates_frd_rad_s, sp.thrust_01)
 
     def send_hold_setpoint(self, hover_thrust_n: float) -> bool:
@@ -316,6 +329,7 @@ class AutopilotLink:
         if not self.streaming or raw is None:
             return False
         self._send_attitude_target(self.path.convert(raw, hover_thrust_n, (0.0, 0.0, 0.0)), raw.time_usec)
+        self._thrust_n = hover_thrust_n
         return True
 
     def send_action(self, kind: str, args: tuple) -> None:

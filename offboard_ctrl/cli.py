@@ -40,6 +40,7 @@ from .links import SitlActuatorLink
 from .autopilot_links import LINKS, telemetry_plan
 from .envelope import SafetyEnvelope
 from .setpoint_path import SetpointPath
+from .imu_filter import AccelFilter
 from .targets import load_target
 from .autopilot_run import fly_autopilot
 from .handshake import HandshakeSettings
@@ -239,6 +240,12 @@ def _control_rate_hz(target) -> float:
     return tel.rates_hz[tel.rate_message]
 
 
+def accel_filter_for(target) -> AccelFilter:
+    """The target's imu section as the link's accelerometer filter (with the target vehicle's mass)."""
+    imu, v = target.config.imu, target.vehicle
+    return AccelFilter(imu.accel_filter, imu.accel_cutoff_hz, imu.accel_filter_order, v.mass_kg, v.gravity_m_s2)
+
+
 def setup_autopilot(args, cfg, target, controller, plan, key, log_dir) -> AutopilotFlight:
     """The px4 / ardupilot link over --connect with the target's setpoint path, envelope and telemetry; the
     handshake takes off to the mission's start altitude."""
@@ -261,7 +268,8 @@ def setup_autopilot(args, cfg, target, controller, plan, key, log_dir) -> Autopi
     link = LINKS[args.link](signed(transport, key, max_datagram_bytes=MAX_DATAGRAM_BYTES),
                             SetpointPath.for_target(target), envelope.with_home, source=tel.source,
                             imu_message=tel.imu_message, system_id=args.system_id, target_system=args.target_system,
-                            vehicle_address=address, link_loss_s=hand.link_loss_timeout_s)
+                            vehicle_address=address, link_loss_s=hand.link_loss_timeout_s,
+                            accel_filter=accel_filter_for(target))
     settings = HandshakeSettings.from_target(hand, tel.rates_hz, tel.rate_message, altitude)
     try:
         log = RunLog(log_dir)

@@ -96,6 +96,16 @@ class TelemetryConfig:
 
 
 @dataclass(frozen=True)
+class ImuConfig:
+    """The accelerometer's path to the controller (offboard_ctrl.imu_filter.AccelFilter; docs/real_autopilot.md,
+    "Noisy IMUs on real autopilots"): accel_filter off | lowpass | complementary, its -3 dB frequency and its
+    number of first-order sections."""
+    accel_filter: Literal["off", "lowpass", "complementary"]
+    accel_cutoff_hz: Positive
+    accel_filter_order: Annotated[int, Range(ge=1, le=4)]
+
+
+@dataclass(frozen=True)
 class TargetConfig:
     """One autopilot target. `vehicle` names a vehicle file (shared schema), relative to this file ('default':
     the packaged paper quadrotor, the plant's own vehicle)."""
@@ -106,6 +116,7 @@ class TargetConfig:
     envelope: EnvelopeLimits
     handshake: HandshakeConfig
     telemetry: TelemetryConfig
+    imu: ImuConfig
 
 
 @dataclass(frozen=True)
@@ -133,5 +144,5 @@ def load_target(path_or_name: str | Path) -> Target:
     return Target(cfg, load_vehicle(vehicle_path), str(path))
 
 
-__all__ = ["EnvelopeLimits", "HandshakeConfig", "SetpointConfig", "TARGET_NAMES", "Target", "TargetConfig",
+__all__ = ["EnvelopeLimits", "HandshakeConfig", "ImuConfig", "SetpointConfig", "TARGET_NAMES", "Target", "TargetConfig",
            "TelemetryConfig", "ThrustCurveConfig", "load_target", "packaged_target_path"]

@@ -53,21 +53,25 @@ class Flight:
     """One flight of a link against a World; `run()` -> exit code; the measurements the controller flew on and
     the stderr lines are kept."""
 
-    def __init__(self, dialect, tmp_path, limits=None, plan=PLAN, settings=None):
+    def __init__(self, dialect, tmp_path, limits=None, plan=PLAN, settings=None, accel_filter=None,
+                 controller="SF-DOBC", centres=None):
         self.world = World(dialect, tmp_path / "plant")
         target = plant_target(dialect)
         tel = telemetry_plan(target.config.telemetry)
         envelope = SafetyEnvelope(dataclasses.replace(target.config.envelope, **(limits or {})))
         self.link = LINKS[dialect](self.world.ctrl, SetpointPath.for_target(target), envelope.with_home,
                                    source=tel.source, imu_message=tel.imu_message, clock=self.world.now,
-                                   link_loss_s=target.config.handshake.link_loss_timeout_s)
+                                   link_loss_s=target.config.handshake.link_loss_timeout_s,
+                                   accel_filter=accel_filter)
+        self.controller, self.centres = controller, centres
         self.rate_hz = tel.rates_hz[tel.rate_message]
         self.plan, self.settings, self.tmp = plan, settings or globals()["settings"](dialect), tmp_path
         self.flown = []                       # (mission t_s, pos_ned_m) of every measurement the controller got
         self.err = io.StringIO()
 
     def run(self) -> int:
-        controller = make_controller("SF-DOBC", load_controller_config(None), VEHICLE, None, self.rate_hz)
+        controller = make_controller(self.controller, load_controller_config(None), VEHICLE, self.centres,
+                                     self.rate_hz)
         log = RunLog(self.tmp / "ctrl")
         opts = LoopOptions(listen_port=0, peer_timeout_s=1.0, max_time_jump_s=10 / self.rate_hz)
         link, flown = self.link, self.flown

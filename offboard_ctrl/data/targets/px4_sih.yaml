@@ -36,3 +36,7 @@ telemetry:                          # SIH runs at 250 Hz
   highres_imu_hz: 250.0
   scaled_imu_hz: 0.0
   odometry_hz: 0.0
+imu:                                # the accelerometer's path: docs/real_autopilot.md, "Noisy IMUs on real autopilots"
+  accel_filter: complementary       # off | lowpass | complementary (f_model from the commanded thrust)
+  accel_cutoff_hz: 3.0
+  accel_filter_order: 2
