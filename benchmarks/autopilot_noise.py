@@ -54,7 +54,7 @@ def fly(ctrl_args) -> dict:
     args = cli.build_parser().parse_args(ctrl_args)
     flight = cli.setup(args)
     link, plan = flight.link, flight.plan
-    rows, rates = [], []
+    rows, rates, first = [], [], []
     poll, send = link.poll, link.send_setpoint
 
     def poll_rec(timeout_s):
@@ -63,6 +63,8 @@ def fly(ctrl_args) -> dict:
             for m in out:
                 st = to_paper_frame(m)
                 rows.append((m.time_usec * 1e-6, st.pos_m, max(map(abs, m.omega_frd_rad_s))))
+                if len(rows) == 1:
+                    first.append((m.vel_ned_m_s, st.eta_rad))
         return out
 
     def send_rec(time_usec, thrust_n, torque):
@@ -89,6 +91,8 @@ def fly(ctrl_args) -> dict:
     return {"exit_code": code, "exit_reason": link.exit[1] if link.exit else "", "flown_s": round(rows[-1][0], 3) if rows else 0.0,
             "iae_xyz_m_s": [round(v, 4) for v in iae],
             "max_cmd_rate_deg_s": round(math.degrees(max(rates, default=0.0)), 1),
+            "at_switch": {"vel_ned_m_s": [round(v, 3) for v in first[0][0]],
+                          "euler_zup_deg": [round(math.degrees(a), 1) for a in first[0][1]]} if first else None,
             "max_meas_rate_deg_s": round(math.degrees(max((r[2] for r in rows), default=0.0)), 1),
             "hover_accel_std_frd_m_s2": [round(statistics.pstdev(a), 3) for a in zip(*raw)] if len(raw) > 1 else None}
 

@@ -42,5 +42,5 @@ telemetry:                          # ArduCopter's main loop runs at 400 Hz; str
   odometry_hz: 0.0
 imu:                                # the accelerometer's path: docs/real_autopilot.md, "Noisy IMUs on real autopilots"
   accel_filter: complementary       # off | lowpass | complementary (f_model from the commanded thrust)
-  accel_cutoff_hz: 3.0
+  accel_cutoff_hz: 2.0
   accel_filter_order: 2

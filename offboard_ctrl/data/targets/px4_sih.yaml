@@ -38,5 +38,5 @@ telemetry:                          # SIH runs at 250 Hz
   odometry_hz: 0.0
 imu:                                # the accelerometer's path: docs/real_autopilot.md, "Noisy IMUs on real autopilots"
   accel_filter: complementary       # off | lowpass | complementary (f_model from the commanded thrust)
-  accel_cutoff_hz: 3.0
+  accel_cutoff_hz: 2.0
   accel_filter_order: 2
