@@ -50,9 +50,14 @@ TGZ_BINARY = {ARDUPILOT: Path("arducopter"), PX4: Path("bin") / "px4"}       # t
 
 
 def autopilots_dir(environ=os.environ, checkout: Path = Path(__file__).resolve().parents[1]) -> Path:
-    """Where the prebuilt SITL archives are: $SITL_AUTOPILOTS_DIR if set, else <checkout>/../shared/autopilots."""
+    """Where the prebuilt SITL archives are: $SITL_AUTOPILOTS_DIR if set, else the nearest existing
+    <ancestor>/shared/autopilots above the checkout (<checkout>/../shared/autopilots for a checkout beside
+    shared/, also for a clone one folder deeper); that first candidate when none exists (for the message)."""
     given = environ.get("SITL_AUTOPILOTS_DIR")
-    return Path(given) if given else checkout.parent / "shared" / "autopilots"
+    if given:
+        return Path(given)
+    candidates = [a / "shared" / "autopilots" for a in checkout.parents]
+    return next((c for c in candidates if c.is_dir()), candidates[0])
 
 
 def unpack(tgz: Path, into: Path) -> Path:

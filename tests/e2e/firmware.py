@@ -5,7 +5,7 @@ test session into a temporary folder (never into the project).
         subprocess.Popen([str(ardupilot_sitl.binary), "--model", "JSON:127.0.0.1", ...,
                           "--defaults", ardupilot_sitl.defaults_arg], cwd=ardupilot_sitl.root)
 
-Where the tgz files are: $SITL_AUTOPILOTS_DIR, else <repo>/../shared/autopilots. A missing tgz fails the
+Where the tgz files are: $SITL_AUTOPILOTS_DIR, else the nearest <ancestor of the repo>/shared/autopilots. A missing tgz fails the
 test on CI (CI=true) and skips it elsewhere, with one line saying how to get the firmware.
 """
 from __future__ import annotations
@@ -39,7 +39,7 @@ class Firmware:
 
 
 def autopilots_dir(environ=os.environ, repo: Path = REPO) -> Path:
-    """$SITL_AUTOPILOTS_DIR if set, else <repo>/../shared/autopilots (mission.firmware.autopilots_dir)."""
+    """$SITL_AUTOPILOTS_DIR if set, else the nearest <ancestor>/shared/autopilots (mission.firmware.autopilots_dir)."""
     return firmware_dir(environ, repo)
 
 

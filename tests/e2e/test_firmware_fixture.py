@@ -13,6 +13,12 @@ def test_dir_from_environment_else_beside_the_repo(tmp_path):
     assert autopilots_dir({}, tmp_path / "repo") == tmp_path / "shared" / "autopilots"
 
 
+def test_a_clone_deeper_than_beside_shared_finds_the_nearest_shared_autopilots(tmp_path):
+    (tmp_path / "shared" / "autopilots").mkdir(parents=True)
+    assert autopilots_dir({}, tmp_path / "ci" / "clone") == tmp_path / "shared" / "autopilots"
+    assert autopilots_dir({}, tmp_path / "clone") == tmp_path / "shared" / "autopilots"
+
+
 def test_missing_firmware_skips_with_one_line_off_ci(tmp_path):
     with pytest.raises(pytest.skip.Exception) as info:
         locate(ARDUPILOT_TGZ, {"SITL_AUTOPILOTS_DIR": str(tmp_path)})

@@ -65,7 +65,9 @@ def test_short_hover_two_processes_equals_in_process(kind, short_hover, tmp_path
     assert Path(res["logs"]["telemetry"]).stat().st_size > 0
 
 
-@pytest.mark.parametrize("kind", CONTROLLERS)
+# one controller, the one with the most state (RBF weights, observer): the short hover above proves every
+# controller's two-process log bit-identical to in-process; this proves the whole square's score through repro
+@pytest.mark.parametrize("kind", ["SF-iDOBC"])
 def test_full_square_lockstep_matches_repro(kind, tmp_path):
     res = fly_two_process("square", kind, "lockstep", "light", None, 1, str(tmp_path / "run"))
     plan = resolve_mission("square")

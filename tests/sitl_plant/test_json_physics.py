@@ -1,6 +1,6 @@
 """The plant as ArduPilot's JSON physics: the servo packet codec, ArduCopter's PWM -> thrust map and motor order,
 the reply line, repeated / lost / malformed packets, the lockstep loop over UDP and the CLI's bad inputs
-(sitl_plant.ardupilot_json, sitl_plant.json_physics). The real ArduCopter: tests/e2e/test_ardupilot_json.py."""
+(sitl_plant.ardupilot_json, sitl_plant.json_physics). The real ArduCopter: tests/e2e/test_real_autopilot.py."""
 from __future__ import annotations
 
 import gzip
