@@ -20,8 +20,9 @@ autopilot's own failsafe) stops commanding AT ONCE (before any further setpoint)
 (EXIT_MODE_TAKEN): never switched back. The mode is known from the HEARTBEAT: the handshake asks for it at 10 Hz
 (ArduCopter and the plant's dialects stream it so; PX4 refuses and keeps 1 Hz, so there a take-over is seen up
 to 1 s late, while PX4 itself already ignores the setpoints). No HEARTBEAT for max(link_loss_s,
-HEARTBEAT_LOSS_S) while commanding: `exit` (EXIT_DEAD_PEER); telemetry silence for link_loss_s is the loop's
-own peer timeout (exit 3 too). COMMAND_ACK, PARAM_VALUE and STATUSTEXT become handshake events (`take_events`).
+HEARTBEAT_LOSS_S), or a transport whose peer closed or whose device failed, in any phase: `lost`, `exit`
+(EXIT_DEAD_PEER); telemetry silence for link_loss_s is the loop's own peer timeout (exit 3 too). COMMAND_ACK,
+PARAM_VALUE and STATUSTEXT become handshake events (`take_events`).
 
 The autopilot is pinned as SitlActuatorLink pins its vehicle: its address (given, or learnt from its first
 HEARTBEAT) and system + component id (given, or that HEARTBEAT's); anything else is counted in `ignored` and
@@ -92,6 +93,7 @@ class AutopilotLink:
         self.heartbeat_seen = False
         self.last_heartbeat_at = None
         self.exit = None                            # (exit code, reason) once the loop must stop
+        self.lost = None                            # why the link is lost (any phase): a closed peer, no HEARTBEAT
         self.commanding = False                     # sending the controller's setpoints (the mission)
         self.streaming = False                      # sending hold setpoints (before the switch)
         self.envelope = None
@@ -247,12 +249,20 @@ class AutopilotLink:
         return [self.to_mission(meas)] if self._t0_us is not None else [meas]
 
     def _check_alive(self, now: float) -> None:
-        """No HEARTBEAT for heartbeat_loss_s while commanding: the link is lost (telemetry silence for
-        link_loss_s is the loop's own peer timeout)."""
-        if self.commanding and self.last_heartbeat_at is not None \
-                and now - self.last_heartbeat_at > self.heartbeat_loss_s:
-            self._stop(EXIT_DEAD_PEER, f"autopilot link lost: no HEARTBEAT for {self.heartbeat_loss_s:g} s; "
-                                       "stopped commanding (its own offboard-loss failsafe takes over)")
+        """In every phase (handshake, mission, hand-back): a transport whose peer closed or whose device failed
+        (`closed_by_peer`), or no HEARTBEAT for heartbeat_loss_s after the first, is a lost link: `lost` and
+        `exit` (EXIT_DEAD_PEER) are set, commanding stops (telemetry silence for link_loss_s is the loop's own
+        peer timeout)."""
+        if self.lost is not None:
+            return
+        if getattr(self.transport, "closed_by_peer", False):
+            self.lost = f"autopilot link lost: {self.transport.address} closed by the peer or failed"
+        elif self.last_heartbeat_at is not None and now - self.last_heartbeat_at > self.heartbeat_loss_s:
+            self.lost = f"autopilot link lost: no HEARTBEAT for {self.heartbeat_loss_s:g} s"
+        else:
+            return
+        self._stop(EXIT_DEAD_PEER, self.lost + ("; stopped commanding (its own offboard-loss failsafe takes over)"
+                                                if self.commanding else ""))
 
     def missing_parts(self) -> str:
         """'' when every part of a measurement has arrived, else which have not (for the handshake's report)."""

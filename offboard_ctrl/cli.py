@@ -230,8 +230,9 @@ class AutopilotFlight:
         self.link, self.settings, self.plan, self.make_process = link, settings, plan, make_process
         self.hover_thrust_n, self.log_dir = hover_thrust_n, log_dir
 
-    def run(self) -> tuple:
-        return fly_autopilot(self.link, self.settings, self.plan, self.make_process, self.hover_thrust_n)
+    def run(self, stops=None) -> tuple:
+        return fly_autopilot(self.link, self.settings, self.plan, self.make_process, self.hover_thrust_n,
+                             stops=stops)
 
 
 def _control_rate_hz(target) -> float:
@@ -326,22 +327,20 @@ def main(argv=None) -> int:
 
 
 def run_autopilot(flight: AutopilotFlight) -> int:
-    """The handshake, the mission, the hand-back; SIGINT/SIGTERM during the mission ends it and hands back."""
-    stopping = []
+    """The handshake, the mission, the hand-back. SIGINT/SIGTERM never raise (the vehicle may be in the air): a
+    signal is recorded; during the mission it ends the mission and hands back, during the handshake it ends the
+    handshake (handing back a vehicle in the air), during the hand-back only a second one aborts it."""
+    stops = []
 
     def on_signal(signum, _frame):
-        stopping.append(signal.Signals(signum).name)
+        stops.append(signal.Signals(signum).name)
         if flight.link.commanding:
-            flight.link.exit = (0, f"stopped by {stopping[0]}")
-        else:
-            raise KeyboardInterrupt
+            flight.link.exit = (0, f"stopped by {stops[-1]}")
 
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
     try:
-        code, reason, proc = flight.run()
-    except KeyboardInterrupt:
-        code, reason, proc = 0, f"stopped by {stopping[0] if stopping else 'SIGINT'} before the mission", None
+        code, reason, proc = flight.run(stops)
     finally:
         flight.link.close()
     stats = flight.link.stats()

@@ -102,6 +102,7 @@ class AutopilotProfile:
     streams_before_switch: bool             # PX4 needs setpoints streaming before it accepts OFFBOARD; ArduCopter
                                             # not, and one in GUIDED would end its position hold
     bytewise_params: bool                   # PARAM_VALUE/PARAM_SET integer encoding (PX4 bytewise, AP C cast)
+    takeoff_modes: tuple = ()               # modes the firmware's own takeoff passes through (PX4 AUTO.TAKEOFF)
 
     def mode_params(self, mode: str) -> tuple:
         """MAV_CMD_DO_SET_MODE params for a mode name: (base_mode custom flag 1, custom main/number, sub)."""
@@ -112,7 +113,7 @@ class AutopilotProfile:
 
 
 PX4 = AutopilotProfile("px4", "OFFBOARD", "AUTO.LOITER", "AUTO.LOITER", "AUTO.LAND", (("COM_RC_IN_MODE", 4.0),),
-                       "MIS_TAKEOFF_ALT", True, True)
+                       "MIS_TAKEOFF_ALT", True, True, ("AUTO.TAKEOFF",))
 # ArduCopter's hold is BRAKE, not LOITER: LOITER flies the pilot's throttle stick, and without RC (SITL, a
 # companion-only vehicle) that is low: measured on ArduCopter SITL, LOITER after GUIDED_NOGPS descended and hit the
 # ground at 2.5 m/s; BRAKE holds position and altitude without the sticks.
@@ -167,6 +168,14 @@ class Step:
 
     def timeout_reason(self) -> str:
         return f"timed out{': ' + self.detail if self.detail else ''}"
+
+    def watches(self, obs: Observation) -> bool:
+        """Whether a mode the handshake did not ask for, seen during this step, is a take-over."""
+        return True
+
+    def modes(self) -> tuple:
+        """Modes this step itself makes the firmware pass through (besides a SetMode's own)."""
+        return ()
 
 
 class _Resending(Step):
@@ -384,6 +393,9 @@ class Takeoff(_Resending):
                 return out
         return out if self._accepted else out + self.resend(obs)
 
+    def modes(self):
+        return self.profile.takeoff_modes
+
 
 class StreamSetpoints(Step):
     name = "stream"
@@ -405,6 +417,7 @@ class StreamSetpoints(Step):
 
 class Wait(Step):
     name = "hold"
+    after_ok_only = True                    # skipped when the step before failed (no hold: straight to LAND)
 
     def __init__(self, seconds: float, title: str):
         super().__init__()
@@ -429,11 +442,18 @@ class WaitLanded(Step):
             self.result = "ok"
         return []
 
+    def watches(self, obs):
+        return obs.armed is not False       # PX4 returns to the user's mode at the disarm
+
 
 class WaitDisarmed(_Resending):
     """The firmware disarms after landing by itself; after `grace_s` without it, a disarm command is sent."""
     name, title = "disarmed", "wait for the disarm"
     grace_s = 5.0
+    after_ok_only = True                    # never a disarm command unless the landing was seen
+
+    def watches(self, obs):
+        return False                        # on the ground: the firmware changes modes at the disarm
 
     def begin(self, obs):
         self._sent_at = obs.now_s + self.grace_s - RESEND_S
@@ -476,14 +496,25 @@ class StepReport(NamedTuple):
 
 
 class Handshake:
-    """Runs `steps` in order (see the module docstring)."""
+    """Runs `steps` in order (see the module docstring).
 
-    def __init__(self, steps: list, timeouts_s: dict):
+    The mode watch: from the first mode a SetMode step saw the HEARTBEAT report, `allowed` holds the modes the
+    handshake asked for (during a switch: the one before and the one asked; during a takeoff: the firmware's own
+    takeoff modes too); any other HEARTBEAT mode is a take-over: `taken` (the reason) and `failed` are set and the
+    sequence stops, whatever `keep_going`. `allowed` may start filled (the hand-back after the mission: the
+    offboard mode). `keep_going` (the hand-back): a failed step is said and kept in `failures`, and the sequence
+    goes on (a step marked `after_ok_only` is skipped when the one before failed); `done` at the end."""
+
+    def __init__(self, steps: list, timeouts_s: dict, allowed=(), keep_going: bool = False):
         self.steps, self.timeouts_s = list(steps), dict(timeouts_s)
+        self.allowed = frozenset(allowed)
+        self.keep_going = keep_going
         self.index = -1
         self.report: list[StepReport] = []
         self.done = False
         self.failed: str | None = None
+        self.taken: str | None = None
+        self.failures: list[str] = []
         self._began = 0.0
 
     @property
@@ -493,13 +524,23 @@ class Handshake:
     def _next(self, obs) -> list:
         out = []
         while not self.done and self.failed is None:
+            previous_ok = not self.report or self.report[-1].result == "ok"
             self.index += 1
             step = self.current
             if step is None:
                 self.done = True
                 return out
             self._began = obs.now_s
+            if getattr(step, "after_ok_only", False) and not previous_ok:
+                step.result = "skipped: the step before failed"
+                self.report.append(StepReport(step.title, step.result, "", 0.0))
+                out.append(Say(f"step {self.index + 1}/{len(self.steps)}: {step.title}: {step.result}",
+                               warning=True))
+                continue
             out.append(Say(f"step {self.index + 1}/{len(self.steps)}: {step.title} ..."))
+            if self.allowed:
+                self.allowed |= {getattr(step, "mode", None) if isinstance(step, SetMode) else None,
+                                 *step.modes()} - {None}
             out += step.begin(obs)
             if step.result is None:
                 return out
@@ -510,16 +551,48 @@ class Handshake:
         took = obs.now_s - self._began
         self.report.append(StepReport(step.title, step.result, step.detail, round(took, 3)))
         if step.result == "ok":
+            if isinstance(step, SetMode):
+                self.allowed = frozenset({step.mode})           # the watch is on from the first mode we set
+            elif self.allowed and obs.mode is not None:
+                self.allowed = frozenset({obs.mode})
             return [Say(f"step {self.index + 1}/{len(self.steps)}: {step.title}: ok ({took:.1f} s)"
                         + (f": {step.detail}" if step.detail else ""))]
-        self.failed = f"{step.title}: {step.result}"
+        failure = f"{step.title}: {step.result}"
+        if self.keep_going:
+            self.failures.append(failure)
+            return [Say(f"step {self.index + 1}/{len(self.steps)} FAILED: {failure}; going on", warning=True)]
+        self.failed = failure
         return [Say(f"step {self.index + 1}/{len(self.steps)} FAILED: {self.failed}", warning=True)]
+
+    def abort(self, reason: str, obs: Observation, say: bool = True) -> list:
+        """Stops the sequence now (a stop signal, a lost link): the running step's row ends with `reason`
+        (said unless `say` is False: the caller says it in its own words)."""
+        if self.failed is not None or self.done:
+            return []
+        step = self.current
+        if step is not None and step.result is None:
+            step.result = reason
+            self.report.append(StepReport(step.title, reason, step.detail, round(obs.now_s - self._began, 3)))
+        self.failed = reason
+        return [Say(f"stopped: {reason}", warning=True)] if say else []
+
+    def _taken_over(self, step: Step, obs: Observation) -> bool:
+        """A mode the handshake did not ask for: `taken` (the runner says it), the sequence stops."""
+        if not self.allowed or obs.mode is None or obs.mode in self.allowed or not step.watches(obs):
+            return False
+        self.taken = (f"the autopilot is in {obs.mode} now, not in {' / '.join(sorted(self.allowed))} as the "
+                      f"handshake asked (a pilot, a GCS or its failsafe switched it): the vehicle is the "
+                      f"autopilot's, nothing more is sent")
+        self.abort(self.taken, obs, say=False)
+        return True
 
     def update(self, obs: Observation, events: list) -> list:
         if self.index < 0:
             return self._next(obs)
         step = self.current
         if step is None or self.failed is not None:
+            return []
+        if self._taken_over(step, obs):
             return []
         out = step.update(obs, events)
         if step.result is None and obs.now_s - self._began > self.timeouts_s.get(step.name, 10.0):

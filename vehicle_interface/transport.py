@@ -346,16 +346,24 @@ class SerialTransport(_StreamTransport):
             self._port = serial.Serial(device, baud, timeout=0, write_timeout=0.1)
         except (OSError, ValueError, serial.SerialException) as exc:
             raise TransportError(errno.EIO, f"cannot open serial {device} at {baud} baud: {exc}") from None
+        self.closed_by_peer = False
         self._init_stream(f"serial:{device}:{baud}")
 
     def _fileno(self):
         return self._port.fileno()
 
     def _read(self) -> bytes:
+        """Called when select says readable: no bytes, or pyserial's SerialException (an unplugged device:
+        "readiness to read but returned no data"), is a device gone: `closed_by_peer`, as TcpTransport's, and
+        the descriptor is no longer selected (no busy loop)."""
         try:
-            return self._port.read(self.READ_BYTES)
+            chunk = self._port.read(self.READ_BYTES)
         except OSError:
-            return b""
+            chunk = b""
+        if not chunk:
+            self.closed_by_peer = True
+            self._fd = []
+        return chunk
 
     def send(self, data: bytes, addr=None) -> None:
         try:

@@ -46,7 +46,7 @@ def settings(dialect, **kw):
     t = plant_target(dialect)
     tel = telemetry_plan(t.config.telemetry)
     s = HandshakeSettings.from_target(t.config.handshake, tel.rates_hz, tel.rate_message, ALT_M)
-    return dataclasses.replace(s, hold_s=0.5, **kw)
+    return dataclasses.replace(s, **{"hold_s": 0.5, **kw})
 
 
 class Flight:
@@ -54,7 +54,7 @@ class Flight:
     the stderr lines are kept."""
 
     def __init__(self, dialect, tmp_path, limits=None, plan=PLAN, settings=None, accel_filter=None,
-                 controller="SF-DOBC", centres=None):
+                 controller="SF-DOBC", centres=None, stops=None):
         self.world = World(dialect, tmp_path / "plant")
         target = plant_target(dialect)
         tel = telemetry_plan(target.config.telemetry)
@@ -67,6 +67,7 @@ class Flight:
         self.rate_hz = tel.rates_hz[tel.rate_message]
         self.plan, self.settings, self.tmp = plan, settings or globals()["settings"](dialect), tmp_path
         self.flown = []                       # (mission t_s, pos_ned_m) of every measurement the controller got
+        self.stops = stops                    # the stop signals "received" (cli's handler appends)
         self.err = io.StringIO()
 
     def run(self) -> int:
@@ -86,7 +87,8 @@ class Flight:
         self.code, self.reason, self.proc = fly_autopilot(
             link, self.settings, self.plan, lambda lk: ControllerProcess(lk, controller, self.plan, log, opts,
                                                                          clock=self.world.now, stderr=self.err),
-            VEHICLE.mass_kg * VEHICLE.gravity_m_s2, clock=self.world.now, stderr=self.err)
+            VEHICLE.mass_kg * VEHICLE.gravity_m_s2, clock=self.world.now, stderr=self.err,
+            **({} if self.stops is None else {"stops": self.stops}))
         return self.code
 
     @property
