@@ -5,7 +5,9 @@ now: time, mode, armed, landed state, newest position, measured telemetry rate) 
 (COMMAND_ACK, PARAM_VALUE, STATUSTEXT records). Each step begins, acts (`Send` commands, `Stream` setpoints on/off),
 checks its own condition against what the firmware reports, and ends ok or failed; each has a timeout. Every
 begin, result and rejection is a `Say` line; `report` keeps one row per step for the run summary. `done` is set
-when the last step ended ok, `failed` (the step's one-line reason) when one did not: the sequence stops there.
+when the last step ended ok, `failed` (the step's one-line reason) when one did not: the sequence stops there
+(the hand-back's `keep_going`: it goes on, see Handshake). A HEARTBEAT mode the handshake did not ask for, once
+it set one, is a take-over in any step (`taken`).
 The steps (`pre_mission_steps`, `hand_back_steps`) follow issue 10 and docs/real_autopilot.md: heartbeat ->
 telemetry intervals (checked by ACK and by the measured rate) -> parameters (read, set, read back) -> armable
 (on the ground, telemetry flowing) -> [ArduCopter: GUIDED] -> arm -> the autopilot's own takeoff to the mission's
