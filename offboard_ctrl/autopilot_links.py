@@ -4,9 +4,12 @@
 In: the autopilot's telemetry -> `Measurement`. Sources (whichever the firmware streams; `source`):
 "local_position": ATTITUDE_QUATERNION (attitude, body rates; it stamps the measurement) + the newest
 LOCAL_POSITION_NED (position, velocity) + the newest IMU (HIGHRES_IMU in m/s^2, or SCALED_IMU / RAW_IMU in mG:
-ArduPilot fills both in mG); "odometry": ODOMETRY (stamps it) + the newest IMU. A measurement is made only when
-the stamping message is newer than the last one (never a re-send) and every part has arrived; `poll` hands on
-only the newest. Time base: the autopilot's time_boot_ms / time_usec. Before `begin_mission` measurements carry
+ArduPilot fills both in mG); "odometry": ODOMETRY (stamps it) + the newest IMU (ATTITUDE_QUATERNION and
+LOCAL_POSITION_NED are then not used). A measurement is made only when the stamping message is newer than the last
+one (never a re-send), every part has arrived, and no part is older than `stale_after_s` before the stamp
+(TelemetryPlan.stale_after_s: STALE_PERIODS periods of the slowest part's rate; else it is counted in
+`stale_frames` and dropped, so a stream that stops ends in the loop's telemetry-loss exit, never in a position or
+an IMU sample flown as new); `poll` hands on only the newest. Time base: the autopilot's time_boot_ms / time_usec. Before `begin_mission` measurements carry
 the autopilot's own time and local NED; after it, mission time (0 at the switch) and the mission's frame: the
 autopilot's local NED shifted so the point where it switched is the mission's start point (a translation;
 heading is the autopilot's).
@@ -50,6 +53,8 @@ EXIT_MODE_TAKEN = 6              # a pilot / GCS / failsafe took the vehicle: we
 EXIT_ENVELOPE = 7                # an envelope breach or NaN: handed back to the autopilot
 MG_TO_M_S2 = 9.80665e-3
 HEARTBEAT_LOSS_S = 3.5           # three missed 1 Hz HEARTBEATs and a half
+STALE_PERIODS = 5                # a part older than this many of its periods before the stamp is stale
+DEFAULT_STALE_AFTER_S = 0.1      # a link made without a target's rates: STALE_PERIODS at 50 Hz
 
 _WANTED = (c.MSG_ID_HEARTBEAT, c.MSG_ID_ATTITUDE_QUATERNION, c.MSG_ID_LOCAL_POSITION_NED, c.MSG_ID_ODOMETRY,
            c.MSG_ID_HIGHRES_IMU, c.MSG_ID_SCALED_IMU, c.MSG_ID_RAW_IMU, c.MSG_ID_COMMAND_ACK, c.MSG_ID_PARAM_VALUE,
@@ -68,10 +73,11 @@ class AutopilotLink:
     def __init__(self, transport: Transport, setpoint_path, make_envelope, imu_message: int, source="local_position",
                  system_id: int = 2, component_id: int = c.COMP_ID_ONBOARD_COMPUTER, target_system=None,
                  target_component=None, vehicle_address=None, link_loss_s: float = 2.0, clock=time.monotonic,
-                 accel_filter=None):
+                 accel_filter=None, stale_after_s: float = DEFAULT_STALE_AFTER_S):
         """`setpoint_path.convert(meas, thrust_n, torque_flu_nm)` -> AutopilotSetpoint; `make_envelope(centre_ned_m)`
         -> an envelope whose `check(meas, setpoint)` gives a breach reason or None (offboard_ctrl.envelope);
-        `accel_filter`: an offboard_ctrl.imu_filter.AccelFilter run on every IMU sample (None: f unfiltered)."""
+        `accel_filter`: an offboard_ctrl.imu_filter.AccelFilter run on every IMU sample (None: f unfiltered);
+        `stale_after_s`: the oldest a position or IMU part may be before the stamp (TelemetryPlan.stale_after_s)."""
         if source not in SOURCES:
             raise ValueError(f"telemetry source must be one of {', '.join(SOURCES)}, got {source!r}")
         self.transport, self.path, self.make_envelope = transport, setpoint_path, make_envelope
@@ -81,11 +87,13 @@ class AutopilotLink:
         self.vehicle_address = vehicle_address
         self.pinned_address = transport.resolve(vehicle_address) if vehicle_address is not None else None
         self.link_loss_s, self.clock = link_loss_s, clock
+        self._stale_after_us = stale_after_s * 1e6
         # PX4 refuses a faster HEARTBEAT (measured: SET_MESSAGE_INTERVAL FAILED): 1 Hz, so three missed ones
         self.heartbeat_loss_s = max(link_loss_s, HEARTBEAT_LOSS_S)
         self.ignored = {"wrong_address": 0, "wrong_system": 0, "wrong_component": 0, "not_an_autopilot": 0,
                         "before_heartbeat": 0}
         self.datagrams = self.telemetry_messages = self.superseded_frames = self.setpoints_sent = 0
+        self.stale_frames = 0                       # stamps dropped: a part older than stale_after_s
         self.vehicle_armed = None
         self.vehicle_ended = None
         self.mode = self.custom_mode = self.landed_state = None
@@ -166,10 +174,14 @@ class AutopilotLink:
             self.vehicle_ended = f"HEARTBEAT system_status {m.system_status}"
 
     def _on_attitude(self, m) -> None:
+        if self.source != "local_position":
+            return
         self._att = (m.time_boot_ms * 1000, (m.q1, m.q2, m.q3, m.q4), (m.rollspeed, m.pitchspeed, m.yawspeed))
         self._assemble(self._att[0])
 
     def _on_local_position(self, m) -> None:
+        if self.source != "local_position":
+            return
         self._pos = (m.time_boot_ms * 1000, (m.x, m.y, m.z), (m.vx, m.vy, m.vz))
 
     def _on_odometry(self, m) -> None:
@@ -195,6 +207,9 @@ class AutopilotLink:
         if stamp_us <= self._last_stamp_us or self._pos is None or self._imu is None:
             return
         self._last_stamp_us = stamp_us
+        if stamp_us - self._pos[0] > self._stale_after_us or stamp_us - self._imu[0] > self._stale_after_us:
+            self.stale_frames += 1
+            return
         _, q, w = self._att
         _, pos, vel = self._pos
         if self._ready is not None:
@@ -366,7 +381,8 @@ class AutopilotLink:
                 "rejected_datagrams": dict(self.codec.rejected), "telemetry_messages": self.telemetry_messages,
                 "other_dialect_messages": self.codec.unknown,
                 "foreign_messages": self.foreign_messages, "ignored_by_reason": dict(self.ignored),
-                "superseded_frames": self.superseded_frames, "setpoints_sent": self.setpoints_sent,
+                "superseded_frames": self.superseded_frames, "stale_frames": self.stale_frames,
+                "setpoints_sent": self.setpoints_sent,
                 "autopilot": self.profile.name, "mode": self.mode, "telemetry_source": self.source,
                 "vehicle_address": _address_text(self.pinned_address), "signing": signing_stats(self.transport)}
 
@@ -399,21 +415,35 @@ LINKS = {"px4": Px4OffboardLink, "ardupilot": ArduPilotGuidedLink}
 
 class TelemetryPlan(NamedTuple):
     """What a target's telemetry section asks for: the measurement source, the IMU message, the rates to request
-    ({message id: Hz}) and the message that stamps each measurement (its rate is the control rate)."""
+    ({message id: Hz}), the message that stamps each measurement (its rate is the control rate), and how old
+    (s) a part may be before the stamp: STALE_PERIODS periods of the slowest other part."""
     source: str
     imu_message: int
     rates_hz: dict
     rate_message: int
+    stale_after_s: float = DEFAULT_STALE_AFTER_S
+
+
+TELEMETRY_KEYS = {c.MSG_ID_LOCAL_POSITION_NED: "local_position_ned_hz",      # TelemetryConfig's field of each
+                  c.MSG_ID_ATTITUDE_QUATERNION: "attitude_quaternion_hz", c.MSG_ID_HIGHRES_IMU: "highres_imu_hz",
+                  c.MSG_ID_SCALED_IMU: "scaled_imu_hz", c.MSG_ID_ODOMETRY: "odometry_hz"}
+_NEEDED_FOR = {c.MSG_ID_ATTITUDE_QUATERNION: "ATTITUDE_QUATERNION stamps each measurement (or stream ODOMETRY: "
+                                             "odometry_hz > 0 with attitude_quaternion_hz 0)",
+               c.MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED gives each measurement's position and velocity",
+               c.MSG_ID_SCALED_IMU: "an IMU message gives the specific force (scaled_imu_hz or highres_imu_hz)"}
 
 
 def telemetry_plan(telemetry) -> TelemetryPlan:
     """From offboard_ctrl.targets.TelemetryConfig (0 Hz: not requested): ODOMETRY if it is asked for and
     ATTITUDE_QUATERNION is not, else ATTITUDE_QUATERNION + LOCAL_POSITION_NED; HIGHRES_IMU if asked for, else
-    SCALED_IMU."""
-    t = telemetry
-    rates = {c.MSG_ID_LOCAL_POSITION_NED: t.local_position_ned_hz, c.MSG_ID_ATTITUDE_QUATERNION:
-             t.attitude_quaternion_hz, c.MSG_ID_HIGHRES_IMU: t.highres_imu_hz, c.MSG_ID_SCALED_IMU: t.scaled_imu_hz,
-             c.MSG_ID_ODOMETRY: t.odometry_hz}
-    source = "odometry" if t.odometry_hz > 0 and t.attitude_quaternion_hz <= 0 else "local_position"
-    imu = c.MSG_ID_HIGHRES_IMU if t.highres_imu_hz > 0 else c.MSG_ID_SCALED_IMU
-    return TelemetryPlan(source, imu, {m: hz for m, hz in rates.items() if hz > 0}, SOURCES[source][0])
+    SCALED_IMU. ValueError '<field>: must be > 0: why' if a part of the measurement is not asked for."""
+    rates = {m: getattr(telemetry, key) for m, key in TELEMETRY_KEYS.items()}
+    source = "odometry" if rates[c.MSG_ID_ODOMETRY] > 0 and rates[c.MSG_ID_ATTITUDE_QUATERNION] <= 0 \
+        else "local_position"
+    imu = c.MSG_ID_HIGHRES_IMU if rates[c.MSG_ID_HIGHRES_IMU] > 0 else c.MSG_ID_SCALED_IMU
+    parts = SOURCES[source] + (imu,)
+    for m in parts:
+        if not rates[m] > 0:
+            raise ValueError(f"{TELEMETRY_KEYS[m]}: must be > 0: {_NEEDED_FOR[m]}")
+    stale_after_s = STALE_PERIODS / min(rates[m] for m in parts[1:])
+    return TelemetryPlan(source, imu, {m: hz for m, hz in rates.items() if hz > 0}, parts[0], stale_after_s)

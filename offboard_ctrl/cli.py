@@ -269,7 +269,7 @@ def setup_autopilot(args, cfg, target, controller, plan, key, log_dir) -> Autopi
                             SetpointPath.for_target(target), envelope.with_home, source=tel.source,
                             imu_message=tel.imu_message, system_id=args.system_id, target_system=args.target_system,
                             vehicle_address=address, link_loss_s=hand.link_loss_timeout_s,
-                            accel_filter=accel_filter_for(target))
+                            accel_filter=accel_filter_for(target), stale_after_s=tel.stale_after_s)
     settings = HandshakeSettings.from_target(hand, tel.rates_hz, tel.rate_message, altitude)
     try:
         log = RunLog(log_dir, positions=True)

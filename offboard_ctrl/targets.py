@@ -76,9 +76,8 @@ class EnvelopeLimits:
 
 @dataclass(frozen=True)
 class HandshakeConfig:
-    """The operator's sequence (offboard_ctrl.handshake): takeoff height above the takeoff point, the wait for
-    each step, how long setpoints stream before the mode switch, and when the link counts as lost."""
-    takeoff_altitude_m: Positive
+    """The operator's sequence (offboard_ctrl.handshake): the wait for each step, how long setpoints stream before
+    the mode switch, and when the link counts as lost. The takeoff height is the mission's start altitude."""
     heartbeat_timeout_s: Positive
     step_timeout_s: Positive
     stream_before_switch_s: Positive
@@ -135,18 +134,24 @@ def packaged_target_path(name: str) -> Path:
 
 
 def load_target(path_or_name: str | Path) -> Target:
-    """The target of a file, or of a packaged target by name; ConfigError naming the key and the file."""
+    """The target of a file, or of a packaged target by name; ConfigError naming the key and the file (also when
+    the telemetry section leaves out a part of the measurement: autopilot_links.telemetry_plan)."""
     text = str(path_or_name)
     path = packaged_target_path(text) if text in TARGET_NAMES else Path(path_or_name)
     cfg = build(TargetConfig, load_yaml(path), str(path))
     vehicle_path = resolve_named_file(cfg.vehicle, path, packaged_vehicle_path())
     cfg = replace(cfg, vehicle=str(vehicle_path))
     vehicle = load_vehicle(vehicle_path)
+    from .autopilot_links import telemetry_plan
     from .setpoint_path import ThrustCurve      # imported here: setpoint_path imports this module
     try:
         ThrustCurve.calibrated(cfg.setpoint.thrust_curve, vehicle.mass_kg * vehicle.gravity_m_s2)
     except ValueError as exc:
         raise ConfigError(f"{path}: setpoint.{exc}") from None
+    try:
+        telemetry_plan(cfg.telemetry)
+    except ValueError as exc:
+        raise ConfigError(f"{path}: telemetry.{exc}") from None
     return Target(cfg, vehicle, str(path))
 
 

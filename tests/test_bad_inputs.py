@@ -20,6 +20,7 @@ from mission.cli import main as mission_main
 from offboard_ctrl.cli import main as ctrl_main
 from offboard_ctrl.config import default_path as ctrl_default_path
 from offboard_ctrl.config import load_controller_config
+from offboard_ctrl.targets import load_target, packaged_target_path
 from sitl_plant.cli import main as plant_main
 from sitl_plant.config import default_path as plant_default_path
 from sitl_plant.config import load_plant_config
@@ -37,6 +38,8 @@ KINDS = {   # kind -> (the valid document, its loader, the error it raises)
                    ConfigError),
     "vehicle": (lambda: yaml.safe_load(packaged_vehicle_path().read_text()), load_vehicle, ConfigError),
     "mission": (lambda: yaml.safe_load(yaml.safe_dump(MISSION)), load_mission, MissionError),
+    # ardupilot_json names the packaged vehicle ('default'), so a copy elsewhere still loads
+    "target": (lambda: yaml.safe_load(packaged_target_path("ardupilot_json").read_text()), load_target, ConfigError),
 }
 
 PLACEHOLDER = "RAW-VALUE-PLACEHOLDER"
@@ -156,6 +159,11 @@ BAD_VALUES = [
     ("mission", "flight_box", "{up_m: -1}", "must be > 0"),
     ("mission", "name", "[1]", "expected a string"),
     ("mission", "start.speed_m_s", "1", "unknown key 'start.speed_m_s'"),
+    # target: a telemetry section that leaves out a part of the measurement (ardupilot_json streams no ODOMETRY)
+    ("target", "telemetry.attitude_quaternion_hz", "0", "must be > 0: ATTITUDE_QUATERNION stamps each measurement"),
+    ("target", "telemetry.local_position_ned_hz", "0", "must be > 0: LOCAL_POSITION_NED gives"),
+    ("target", "telemetry.scaled_imu_hz", "0", "must be > 0: an IMU message gives the specific force"),
+    ("target", "handshake.takeoff_altitude_m", "5.0", "unknown key 'handshake.takeoff_altitude_m'"),
 ]
 
 

@@ -62,7 +62,7 @@ class Flight:
         self.link = LINKS[dialect](self.world.ctrl, SetpointPath.for_target(target), envelope.with_home,
                                    source=tel.source, imu_message=tel.imu_message, clock=self.world.now,
                                    link_loss_s=target.config.handshake.link_loss_timeout_s,
-                                   accel_filter=accel_filter)
+                                   accel_filter=accel_filter, stale_after_s=tel.stale_after_s)
         self.controller, self.centres = controller, centres
         self.rate_hz = tel.rates_hz[tel.rate_message]
         self.plan, self.settings, self.tmp = plan, settings or globals()["settings"](dialect), tmp_path
@@ -320,3 +320,57 @@ def test_a_message_of_the_firmwares_own_dialect_is_stepped_over_not_the_datagram
     assert meas.time_usec == 100_000 and link.mode == "AUTO.LOITER"
     assert link.codec.unknown == 2 and link.codec.malformed == 0
     assert link.stats()["other_dialect_messages"] == 2
+
+
+def _px4_link(**kw):
+    from vehicle_interface.transport import MemoryTransport
+    ours, theirs = MemoryTransport.pair("ctrl", "ap")
+    target = plant_target("px4")
+    kw.setdefault("stale_after_s", telemetry_plan(target.config.telemetry).stale_after_s)
+    link = LINKS["px4"](ours, SetpointPath.for_target(target, **kw.pop("path", {})),
+                        SafetyEnvelope(target.config.envelope).with_home, clock=lambda: 0.0, **kw)
+    link.on_datagram(_packet(_heartbeat()), "ap")
+    return link
+
+
+def _feed(link, *msgs) -> list:
+    for m in msgs:
+        link.on_datagram(_packet(m), "ap")
+    return link.poll(0.0)
+
+
+def test_the_stale_age_is_a_few_periods_of_the_targets_slowest_part():
+    assert telemetry_plan(load_target("px4_sih").config.telemetry).stale_after_s == pytest.approx(5 / 250)
+    assert telemetry_plan(load_target("ardupilot_json").config.telemetry).stale_after_s == pytest.approx(5 / 200)
+
+
+@pytest.mark.parametrize("stopped", ["position", "imu"])
+def test_a_stopped_position_or_imu_stream_is_never_flown_as_fresh(stopped):
+    """One whole frame, then 30 s of attitude (and the other part) at 250 Hz: measurements only while the stopped
+    part is within 20 ms (5 periods) of the stamp, then none (the loop's telemetry-loss exit takes over)."""
+    link = _px4_link()
+    pos, imu, att = _frame(100)
+    assert len(_feed(link, pos, imu, att)) == 1
+    got = 0
+    for t_ms in range(104, 30_100, 4):
+        fresh = _frame(t_ms)
+        got += len(_feed(link, fresh[1] if stopped == "position" else fresh[0], fresh[2]))
+    assert got == 5                                  # 104 .. 120 ms: 4 .. 20 ms after the last sample
+    assert link.newest.time_usec == 120_000 and link.stale_frames == 7_499 - 5
+    assert link.stats()["stale_frames"] == 7_494
+    assert len(_feed(link, *_frame(30_104))) == 1   # the stream back: measurements again
+
+
+def test_the_odometry_source_takes_no_attitude_or_local_position():
+    link = _px4_link(source="odometry")
+    odo = mavlink.MAVLink_odometry_message(100_000, 1, 12, 1.5, -2.25, -3.0, [1.0, 0.0, 0.0, 0.0], 0.5, -0.25,
+                                           0.125, 0.0, 0.0, 0.0, [0.0] * 21, [0.0] * 21, 0, 0, 0)
+    imu = mavlink.MAVLink_highres_imu_message(100_000, 0.0, 0.0, -9.81, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    (meas,) = _feed(link, imu, odo)
+    assert meas.pos_ned_m == (1.5, -2.25, -3.0)
+    pos, _, att = _frame(110, z=-50.0)              # newer, but not this source's: no measurement, nothing mixed
+    assert _feed(link, pos, att) == []
+    odo.time_usec = 104_000
+    (meas,) = _feed(link, odo)
+    assert meas.time_usec == 104_000 and meas.pos_ned_m == (1.5, -2.25, -3.0) and meas.q_wxyz == (1.0, 0, 0, 0)
+

@@ -33,7 +33,6 @@ envelope:
   geofence_max_up_m: 15.0
   geofence_max_down_m: 1.0
 handshake:
-  takeoff_altitude_m: 5.0
   heartbeat_timeout_s: 30.0
   step_timeout_s: 120.0             # ArduCopter streams no LOCAL_POSITION_NED until its EKF has a position: ~45 s of
                                     # simulated time after boot (GPS checks, gyro bias), slower than real time with

@@ -29,7 +29,6 @@ envelope:
   geofence_max_up_m: 15.0
   geofence_max_down_m: 1.0          # below the takeoff point (estimator drift on the ground)
 handshake:
-  takeoff_altitude_m: 5.0           # the square's start height
   heartbeat_timeout_s: 30.0         # PX4 SITL boots in a few seconds
   step_timeout_s: 30.0
   stream_before_switch_s: 1.5       # PX4 needs > 2 Hz for > 1 s before it accepts OFFBOARD
