@@ -45,6 +45,7 @@ from vehicle_interface.transport import Transport
 from . import codec as c
 from .handshake import ARDUPILOT, PX4, AutopilotProfile, CommandAck, ParamValue, StatusText
 from .links import _address_text
+from .envelope import non_finite
 from .imu_filter import AccelFilterState
 from .measurement import Measurement
 
@@ -94,6 +95,7 @@ class AutopilotLink:
                         "before_heartbeat": 0}
         self.datagrams = self.telemetry_messages = self.superseded_frames = self.setpoints_sent = 0
         self.stale_frames = 0                       # stamps dropped: a part older than stale_after_s
+        self.hold_not_finite = 0                    # hold setpoints not sent: NaN or inf
         self.vehicle_armed = None
         self.vehicle_ended = None
         self.mode = self.custom_mode = self.landed_state = None
@@ -346,12 +348,18 @@ class AutopilotLink:
         return (*sp.body_rates_frd_rad_s, sp.thrust_01)
 
     def send_hold_setpoint(self, hover_thrust_n: float) -> bool:
-        """Before the switch: a hover setpoint (hover thrust, no torque) for the newest measurement (PX4 wants
-        setpoints streaming before it accepts OFFBOARD)."""
+        """Before the switch: a hold setpoint (SetpointPath.hold: zero body rates or level at the measured yaw,
+        hover thrust) for the newest measurement (PX4 wants setpoints streaming before it accepts OFFBOARD, and
+        flies the last one until the controller's first); not sent (False, counted in `hold_not_finite`) if the
+        envelope's NaN check fails."""
         raw = self.newest
         if not self.streaming or raw is None:
             return False
-        self._send_attitude_target(self.path.convert(raw, hover_thrust_n, (0.0, 0.0, 0.0)), raw.time_usec)
+        sp = self.path.hold(raw, hover_thrust_n)
+        if non_finite(raw, sp) is not None:
+            self.hold_not_finite += 1
+            return False
+        self._send_attitude_target(sp, raw.time_usec)
         self._thrust_n = hover_thrust_n
         return True
 

@@ -24,6 +24,16 @@ def _tilt_deg(q_wxyz) -> float:
     return math.degrees(math.acos(min(max(cos_tilt(q_wxyz), -1.0), 1.0)))
 
 
+def non_finite(meas: Measurement, setpoint: AutopilotSetpoint | None = None) -> str | None:
+    """The envelope's first check: None if the measurement and the setpoint are finite, else the reason."""
+    if not meas.is_finite():
+        return "measurement not finite (NaN or inf)"
+    if setpoint is not None and not (_finite(setpoint.q_wxyz) and _finite(setpoint.body_rates_frd_rad_s)
+                                     and math.isfinite(setpoint.thrust_01)):
+        return "setpoint not finite (NaN or inf)"
+    return None
+
+
 @dataclass(frozen=True)
 class SafetyEnvelope:
     """Limits (targets.EnvelopeLimits) around the takeoff point home_ned_m (NED, m)."""
@@ -45,12 +55,7 @@ class SafetyEnvelope:
 
     @staticmethod
     def _non_finite(meas: Measurement, setpoint: AutopilotSetpoint | None) -> str | None:
-        if not meas.is_finite():
-            return "measurement not finite (NaN or inf)"
-        if setpoint is not None and not (_finite(setpoint.q_wxyz) and _finite(setpoint.body_rates_frd_rad_s)
-                                         and math.isfinite(setpoint.thrust_01)):
-            return "setpoint not finite (NaN or inf)"
-        return None
+        return non_finite(meas, setpoint)
 
     def _attitude_and_rates(self, meas: Measurement, setpoint: AutopilotSetpoint | None) -> str | None:
         lim = self.limits

@@ -19,7 +19,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
-from vehicle_interface.frames import frd_from_flu
+from vehicle_interface.frames import euler_from_quaternion, frd_from_flu, quaternion_from_euler
 
 from .measurement import Measurement
 from .targets import SetpointConfig, Target, ThrustCurveConfig
@@ -196,15 +196,28 @@ class SetpointPath:
         `meas` (NED / FRD); q_demand_wxyz (body FRD -> NED): the controller's own attitude demand, used as is
         by the attitude kind instead of the attitude reached within T."""
         torque_frd = frd_from_flu(torque_flu_nm)
-        if self.angle_boost:            # the firmware divides by cos(tilt) (clipped at 0.1, as ArduCopter does)
-            thrust_n = thrust_n * min(max(cos_tilt(meas.q_wxyz), 0.1), 1.0)
-        thrust_01, clipped = self.curve.thrust_01(thrust_n)
+        thrust_01, clipped = self._thrust_01(meas, thrust_n)
         if self.kind == "rates":
             rates = rates_from_torque(meas.omega_frd_rad_s, torque_frd, self.inertia, self.horizon_s)
             return AutopilotSetpoint(TYPE_MASK_RATES, Q_IDENTITY, rates, thrust_01, clipped)
         q_sp = q_demand_wxyz if q_demand_wxyz is not None else attitude_from_torque(
             meas.q_wxyz, meas.omega_frd_rad_s, torque_frd, self.inertia, self.horizon_s)
         return AutopilotSetpoint(TYPE_MASK_ATTITUDE, tuple(q_sp), (0.0, 0.0, 0.0), thrust_01, clipped)
+
+    def hold(self, meas: Measurement, thrust_n: float) -> AutopilotSetpoint:
+        """A setpoint that holds the vehicle still (before the switch: what the autopilot flies first): zero body
+        rates (rates kind), or level at the measured yaw (attitude kind), with thrust_n (N)."""
+        thrust_01, clipped = self._thrust_01(meas, thrust_n)
+        if self.kind == "rates":
+            return AutopilotSetpoint(TYPE_MASK_RATES, Q_IDENTITY, (0.0, 0.0, 0.0), thrust_01, clipped)
+        yaw = euler_from_quaternion(meas.q_wxyz)[2]
+        return AutopilotSetpoint(TYPE_MASK_ATTITUDE, quaternion_from_euler(0.0, 0.0, yaw), (0.0, 0.0, 0.0),
+                                 thrust_01, clipped)
+
+    def _thrust_01(self, meas: Measurement, thrust_n: float) -> tuple:
+        if self.angle_boost:            # the firmware divides by cos(tilt) (clipped at 0.1, as ArduCopter does)
+            thrust_n = thrust_n * min(max(cos_tilt(meas.q_wxyz), 0.1), 1.0)
+        return self.curve.thrust_01(thrust_n)
 
 
 __all__ = ["AutopilotSetpoint", "SetpointPath", "ThrustCurve", "TYPE_MASK_ATTITUDE", "TYPE_MASK_RATES",

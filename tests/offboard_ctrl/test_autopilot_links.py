@@ -374,3 +374,40 @@ def test_the_odometry_source_takes_no_attitude_or_local_position():
     (meas,) = _feed(link, odo)
     assert meas.time_usec == 104_000 and meas.pos_ned_m == (1.5, -2.25, -3.0) and meas.q_wxyz == (1.0, 0, 0, 0)
 
+
+def _sent_attitude_targets(ap) -> list:
+    mav = mavlink.MAVLink(None)
+    out = []
+    for data, _ in ap.recv(0.0) + ap.recv_pending(1000):
+        for m in mav.parse_buffer(data) or []:
+            if m.get_type() == "SET_ATTITUDE_TARGET":
+                out.append(m)
+    return out
+
+
+@pytest.mark.parametrize("kind", ["rates", "attitude"])
+def test_the_hold_before_the_switch_holds_still_at_hover_thrust(kind):
+    """Spinning at 0.5 rad/s and yawed 90 deg: the hold asks for zero rates (rates) or level at 90 deg (attitude),
+    never the measured rates; a NaN measurement sends nothing."""
+    from vehicle_interface.transport import MemoryTransport
+    ours, ap = MemoryTransport.pair("ctrl", "ap")
+    target = plant_target("px4")
+    link = LINKS["px4"](ours, SetpointPath.for_target(target, kind=kind),
+                        SafetyEnvelope(target.config.envelope).with_home, clock=lambda: 0.0)
+    link.on_datagram(_packet(_heartbeat()), "ap")
+    pos, imu, _ = _frame(100)
+    s = math.sqrt(0.5)
+    att = mavlink.MAVLink_attitude_quaternion_message(100, s, 0.0, 0.0, s, 0.5, -0.5, 0.5)
+    _feed(link, pos, imu, att)
+    link.streaming = True
+    assert link.send_hold_setpoint(VEHICLE.mass_kg * VEHICLE.gravity_m_s2)
+    (sp,) = _sent_attitude_targets(ap)
+    assert sp.thrust == pytest.approx(target.config.setpoint.thrust_curve.hover_thrust_01, rel=1e-6)
+    if kind == "rates":
+        assert (sp.body_roll_rate, sp.body_pitch_rate, sp.body_yaw_rate) == (0.0, 0.0, 0.0)
+    else:
+        assert list(sp.q) == pytest.approx([s, 0.0, 0.0, s], abs=1e-6)
+    nan = mavlink.MAVLink_attitude_quaternion_message(104, math.nan, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    _feed(link, *_frame(104)[:2], nan)
+    assert not link.send_hold_setpoint(VEHICLE.mass_kg * VEHICLE.gravity_m_s2)
+    assert _sent_attitude_targets(ap) == [] and link.hold_not_finite == 1
