@@ -113,7 +113,7 @@ def _error_m(log, t0, t1, target_ned):
 
 
 @pytest.mark.xfail(strict=True, reason="PX4 SIH: the leg completes and is handed back, but SF-DOBC does not track "
-                   "it within 0.3 m (hover error 0.60-0.88 m, the far corner 1.6-1.8 m off, drifting east; its y "
+                   "it within 0.3 m (hover error 0.46-0.88 m, the far corner 1.6-1.8 m off, drifting east; its y "
                    "disturbance estimate swings 3x more than x's) (docs/real_autopilot.md, 'PX4 SIH: flown, not "
                    "tracked within the e2e test's tolerance yet'); strict: remove this mark when it tracks")
 def test_px4_offboard_hover_and_a_square_leg_then_hand_back_land_disarm(px4_leg):
