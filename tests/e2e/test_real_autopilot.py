@@ -112,20 +112,32 @@ def _error_m(log, t0, t1, target_ned):
     return float(np.max(np.linalg.norm(pos - np.asarray(target_ned), axis=1)))
 
 
-@pytest.mark.xfail(strict=True, reason="PX4 SIH: the leg completes and is handed back, but SF-DOBC does not track "
-                   "it within 0.3 m (hover error 0.46-0.88 m, the far corner 1.6-1.8 m off, drifting east; its y "
-                   "disturbance estimate swings 3x more than x's) (docs/real_autopilot.md, 'PX4 SIH: flown, not "
-                   "tracked within the e2e test's tolerance yet'); strict: remove this mark when it tracks")
 def test_px4_offboard_hover_and_a_square_leg_then_hand_back_land_disarm(px4_leg):
+    """The paper's SF-DOBC flies PX4 SIH through the whole sequence: the mission completes (no envelope
+    hand-back), the modes in order, and the leg is flown: over its last 2 s the vehicle is nearer the far corner
+    than the first one along the leg (north, PX4's LOCAL_POSITION_NED)."""
     res, run = px4_leg
     assert res["status"] == "completed", res["status_text"]
     _check_handshake(res, "OFFBOARD", "AUTO.LOITER", "AUTO.LAND")
     assert "LOCAL_POSITION_NED" in res["scored_from"]
+    assert all(math.isfinite(v) for v in res["iae"].values())
+    plan = resolve_mission(str(run / "mission.yaml"))
+    log = _mission_log(run, plan)
+    t = log["time_s"]
+    north = log["pos_n_m"][t >= plan.duration_s - 2.0]
+    assert len(north) > 10 and float(np.mean(north)) < -1.5, float(np.mean(north))
+
+
+@pytest.mark.xfail(strict=True, reason="PX4 SIH: the leg completes and is handed back, but SF-DOBC does not track "
+                   "it within 0.3 m (hover error 0.46-0.88 m, the far corner 1.6-1.8 m off, drifting east; its y "
+                   "disturbance estimate swings 3x more than x's) (docs/real_autopilot.md, 'PX4 SIH: flown, not "
+                   "tracked within the e2e test's tolerance yet'); strict: remove this mark when it tracks")
+def test_px4_tracks_the_hover_and_the_leg_within_0_3_m(px4_leg):
+    res, run = px4_leg
     plan = resolve_mission(str(run / "mission.yaml"))
     log = _mission_log(run, plan)
     assert _error_m(log, 1.0, 4.0, (0.0, 0.0, -5.0)) < HOVER_TOLERANCE_M
     assert _error_m(log, plan.duration_s - 2.0, plan.duration_s, (-3.0, 0.0, -5.0)) < LEG_TOLERANCE_M
-    assert all(math.isfinite(v) for v in res["iae"].values())
 
 
 def test_px4_handshake_modes_and_hand_back_on_the_real_firmware(px4_leg):
