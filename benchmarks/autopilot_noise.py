@@ -99,11 +99,8 @@ def fly(ctrl_args) -> dict:
 
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    if "--" not in argv:
-        print("usage: autopilot_noise.py [options] -- OFFBOARD-CTRL-ARGS", file=sys.stderr)
-        return 2
-    cut = argv.index("--")
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
+                                usage="autopilot_noise.py [options] -- OFFBOARD-CTRL-ARGS")
     p.add_argument("--accel-filter", choices=("off", "lowpass", "complementary"), default="off",
                    help="the target's imu.accel_filter (default: off)")
     p.add_argument("--cutoff-hz", type=float, default=10.0, help="imu.accel_cutoff_hz (default: 10)")
@@ -111,7 +108,10 @@ def main(argv=None) -> int:
     p.add_argument("--jerk-tau-s", type=float, default=None,
                    help="observer.jerk_filter_time_constant_s (default: the config's)")
     p.add_argument("--l-d", type=float, default=None, help="observer.l_d_xyz and l_d_psi (default: the config's)")
-    ns = p.parse_args(argv[:cut])
+    cut = argv.index("--") if "--" in argv else len(argv)
+    ns = p.parse_args(argv[:cut])              # --help prints the usage and exits 0 here
+    if cut == len(argv):
+        p.error("give the offboard-ctrl arguments after --")
     with tempfile.TemporaryDirectory() as tmp:
         result = fly(temp_files(ns, argv[cut + 1:], Path(tmp)))
     result.update(vars(ns), controller_args=" ".join(argv[cut + 1:]))

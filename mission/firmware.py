@@ -158,12 +158,14 @@ def port_free(port: int, kind: int) -> bool:
 
 
 def free_px4_instance(is_free=port_free, limit: int = MAX_INSTANCES) -> int:
-    """The lowest PX4 instance whose ports (fixed by its start-up scripts, px4_ports) are all free: other SITLs
-    may run on this machine; FirmwareError if none of the first `limit` is."""
-    for instance in range(limit):
+    """The lowest PX4 instance from 1 whose ports (fixed by its start-up scripts, px4_ports) are all free: other
+    SITLs may run on this machine; FirmwareError if none below `limit` is. Never 0: instance 0's offboard link
+    sends to UDP 14540, the port every offboard tool listens on by default (offboard-ctrl, MAVSDK, MAVROS), so a
+    user's default PX4 SITL or controller on this machine is never met by the launcher's PX4."""
+    for instance in range(1, limit):
         if all(is_free(n, socket.SOCK_DGRAM) for n in px4_ports(instance)):
             return instance
-    raise FirmwareError(f"no free PX4 SITL instance among the first {limit}: their UDP ports are in use "
+    raise FirmwareError(f"no free PX4 SITL instance below {limit}: their UDP ports are in use "
                         f"(other PX4 SITLs on this machine?)")
 
 

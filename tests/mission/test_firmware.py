@@ -69,10 +69,11 @@ def test_px4_without_rootfs_and_a_non_executable_are_errors(tmp_path):
 
 def test_px4_ports_shift_per_instance_and_a_busy_instance_is_skipped():
     assert fw.px4_ports(3)[:3] == [14543, 14583, 18573]
-    busy = {fw.px4_ports(0)[2], fw.px4_ports(1)[5]}
-    assert fw.free_px4_instance(is_free=lambda port, kind: port not in busy) == 2
+    busy = {fw.px4_ports(1)[2], fw.px4_ports(2)[5]}
+    assert fw.free_px4_instance(is_free=lambda port, kind: port not in busy) == 3
+    assert fw.free_px4_instance(is_free=lambda port, kind: True) == 1      # never 0: 14540 is everyone's default
     assert fw.px4_connect(3) == "udpin:127.0.0.1:14543"
-    with pytest.raises(fw.FirmwareError, match="no free PX4 SITL instance among the first 3"):
+    with pytest.raises(fw.FirmwareError, match="no free PX4 SITL instance below 3"):
         fw.free_px4_instance(is_free=lambda port, kind: False, limit=3)
 
 
