@@ -115,7 +115,7 @@ def test_udpout_sends_to_the_named_peer_and_udpin_listens():
 
 
 def test_serial_transport_through_a_pty():
-    pytest.importorskip("serial")
+    import serial  # noqa: F401  (the test extra installs pyserial: never a silent skip)
     master, slave = os.openpty()
     t, peer = open_connection(f"{os.ttyname(slave)},57600")
     try:
@@ -134,7 +134,7 @@ def test_serial_transport_through_a_pty():
 
 
 def test_a_missing_serial_device_is_a_transport_error():
-    pytest.importorskip("serial")
+    import serial  # noqa: F401  (the test extra installs pyserial: never a silent skip)
     with pytest.raises(TransportError) as err:
         open_connection("/dev/does-not-exist,57600")
     assert "cannot open serial /dev/does-not-exist at 57600 baud" in str(err.value)
